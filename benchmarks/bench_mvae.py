@@ -8,7 +8,8 @@ Each thread count is measured in turn (on a machine shared with other jobs, 2 Op
 The peer number is a plain fp32 torch matmul of the encoder's own MLP shape (tokens x embed x
 hidden) and of a large square (1024^3) in the same run; the encoder's achieved GFLOP/s is its
 counted multiply-adds (patch embedding, QKV, attention scores and values, projections, MLPs,
-latent head) divided by the measured time. Target: >= 1,000 clips/s at the default 64 x 64 config
+latent head) divided by the measured time. Encoding is measured in float32 and in bfloat16
+autocast (``encode(precision=...)``; "auto" picks bfloat16 on CPUs with AMX / AVX512-BF16). Target: >= 1,000 clips/s at the default 64 x 64 config
 on 2 cores.
 """
 
@@ -71,14 +72,15 @@ def main() -> None:
         t_sq = rate(lambda: sq @ sq, args.seconds)
         mm_shape = 2.0 * a.shape[0] * d * hidden / t_mm / 1e9
         mm_peak = 2.0 * 1024 ** 3 / t_sq / 1e9
-        t_enc = rate(lambda: model.encode(clips, batch_size=args.batch), args.seconds)
-        clips_s = args.batch / t_enc
-        achieved = clips_s * flops / 1e9
         print(f"[{threads} thread{'s' if threads > 1 else ''}] peer fp32 matmul: {mm_shape:.1f} GFLOP/s "
               f"({a.shape[0]}x{d}x{hidden}), {mm_peak:.1f} GFLOP/s (1024^3)")
-        print(f"[{threads} thread{'s' if threads > 1 else ''}] encode: {clips_s:,.0f} clips/s, "
-              f"{achieved:.1f} GFLOP/s = {100 * achieved / mm_peak:.0f} % of the 1024^3 matmul; "
-              f"target >= {target:,.0f} clips/s {'met' if clips_s >= target else 'NOT met'}")
+        for precision in ("float32", "bfloat16"):
+            t_enc = rate(lambda: model.encode(clips, batch_size=args.batch, precision=precision), args.seconds)
+            clips_s = args.batch / t_enc
+            achieved = clips_s * flops / 1e9
+            print(f"[{threads} thread{'s' if threads > 1 else ''}] encode {precision}: {clips_s:,.0f} clips/s, "
+                  f"{achieved:.1f} GFLOP/s = {100 * achieved / mm_peak:.0f} % of the fp32 1024^3 matmul; "
+                  f"target >= {target:,.0f} clips/s {'met' if clips_s >= target else 'NOT met'}")
         if not args.no_train:
             train = MaskedVideoAutoEncoder(cfg).train()
             opt = torch.optim.AdamW(train.parameters(), lr=1e-3)

@@ -35,6 +35,7 @@ def main() -> None:
 
     from cbil_taichi.controllers.boids import BoidsController
     from cbil_taichi.controllers.learned import LearnedController
+    from cbil_taichi.learn.precision import fast_bf16
     from cbil_taichi.learn.ppo import PPO, PPOConfig, rollout
     from cbil_taichi.learn.prior import export_prior, load_prior
     from cbil_taichi.learn.trainer import TRAIN_PPO
@@ -78,10 +79,14 @@ def main() -> None:
     side = 12 * (args.agents / 100) ** (1 / 3)
     cage = CageConfig(width=side, depth=9 * side / 12)
     rates = {}
-    for name in ("policy", "boids"):
+    for name in ("policy", "policy_fp32", "boids"):
         school = School(tuna, cage, SimConfig(num_agents=args.agents))
         school.reset(0)
-        ctrl = LearnedController(prior, TaskConfig(name="circling")) if name == "policy" else BoidsController()
+        if name == "boids":
+            ctrl = BoidsController()
+        else:  # the controller's default precision ("auto") and exact float32
+            ctrl = LearnedController(prior, TaskConfig(name="circling"),
+                                     precision="auto" if name == "policy" else "float32")
         ctrl.bind(school)
         for _ in range(3):
             school.step(ctrl.act(school))
@@ -92,7 +97,9 @@ def main() -> None:
         ti.sync()
         rates[name] = n / (time.perf_counter() - t0)
     print(f"inference: {args.agents:,} agents, animation mode (collisions resolved)")
-    print(f"  learned policy     {rates['policy']:10.1f} steps/s")
+    print(f"  learned policy     {rates['policy']:10.1f} steps/s   (precision auto: "
+          f"{'bfloat16' if fast_bf16() else 'float32'} on this CPU)")
+    print(f"  policy, float32    {rates['policy_fp32']:10.1f} steps/s")
     print(f"  Boids rules        {rates['boids']:10.1f} steps/s   (policy / rules = {rates['policy'] / rates['boids']:.2f})")
 
 

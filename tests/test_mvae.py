@@ -154,6 +154,18 @@ def test_encode_is_deterministic():
     np.testing.assert_array_equal(a, model.encode(torch.from_numpy(clips)).numpy())
 
 
+def test_bfloat16_encoding_is_close_to_float32():
+    model = tiny_model()
+    clips = blob_clips(20)[0]
+    exact = model.encode(clips)
+    half = model.encode(clips, precision="bfloat16")
+    assert half.dtype == np.float32 and half.shape == exact.shape
+    assert np.linalg.norm(half - exact) <= 0.05 * np.linalg.norm(exact)
+    np.testing.assert_array_equal(model.encode(clips[:3], precision="auto"), exact[:3])  # small: float32
+    with pytest.raises(ValueError, match="precision"):
+        model.encode(clips, precision="half")
+
+
 def test_checkpoint_roundtrip(tmp_path):
     model = tiny_model(seed=3)
     clips = blob_clips(6)[0]

@@ -190,3 +190,14 @@ def test_json_path_is_accepted_and_other_suffix_refused(exported, tmp_path):
         load_prior(tmp_path / "prior.pt")
     with pytest.raises(ValueError, match="takes obs"):
         load_prior(path).act(np.zeros((4, OBS_DIM + 1), np.float32))
+
+
+def test_bfloat16_actions_are_close_to_float32(exported):
+    path, _, _ = exported
+    prior = load_prior(path)
+    obs = obs_batch(m=5000)
+    exact = prior.act(obs)
+    np.testing.assert_allclose(prior.act(obs, "bfloat16"), exact, atol=0.05)
+    assert np.array_equal(prior.act(obs[:100], "auto"), exact[:100])  # small batches stay float32
+    with pytest.raises(ValueError, match="precision"):
+        prior.act(obs, "float16")

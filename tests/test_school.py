@@ -128,3 +128,17 @@ def test_too_many_agents_for_the_cage_is_a_user_error():
     school = School(TUNA, CageConfig(width=2, length=2, depth=2, shape="box"), SimConfig(num_agents=500))
     with pytest.raises(UserError, match="fit"):
         school.reset()
+
+
+def test_spread_headings_lie_within_the_range_of_one_direction_per_environment():
+    """The paper's initial rotations "within a limited range": one direction per environment."""
+    school = School(TUNA, CageConfig(), SimConfig(num_agents=40, num_envs=3, mode="training"))
+    school.reset(3, heading="spread", spread_deg=30.0)
+    yaw = school.yaw.to_numpy().reshape(3, 40)
+    bases = []
+    for env in yaw:
+        centre = np.angle(np.exp(1j * env).mean())
+        deviation = np.degrees(np.abs(np.angle(np.exp(1j * (env - centre)))))
+        assert deviation.max() <= 60.0 + 1e-3  # within +-30 of a base: at most 60 from the mean
+        bases.append(centre)
+    assert np.ptp(bases) > 0.1  # each environment draws its own direction

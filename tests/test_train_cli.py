@@ -57,6 +57,10 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "circling", "--steps", "-1"], "--steps"),
     (["--task", "circling", "--steps", "x"], "--steps"),
     (["--task", "circling", "--species", "marlin"], "unknown species"),
+    (["--task", "circling", "--food", "8"], "apply to --task feeding only"),
+    (["--task", "feeding", "--food", "65"], "food_per_env"),
+    (["--task", "circling", "--init-prior", "missing.npz"], "not found"),
+    (["--task", "circling", "--init-prior", "x.npz", "--init-controller", "boids"], "pass one of them"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
     assert main(["train", "--out", str(tmp_path / "r"), *args]) == 2
@@ -120,3 +124,58 @@ def test_a_run_killed_with_sigkill_resumes_from_its_last_checkpoint(tmp_path):
     updates = [int(r["update"]) for r in rows(run / "log.csv")]
     assert updates == list(range(1, len(updates) + 1)) and updates[-1] == 40
     assert (run / "prior.npz").is_file()
+
+
+def test_fine_tuning_starts_from_the_prior_and_checks_its_task(tiny_run, tmp_path, capsys):
+    """--init-prior copies the prior's policy, so the run starts where the prior stands."""
+    from cbil_taichi.config import load_species
+    from cbil_taichi.learn.prior import load_prior
+    from cbil_taichi.learn.trainer import RunConfig, Trainer
+
+    prior = load_prior(tiny_run / "prior.npz")
+    run = RunConfig(task="circling", species="tuna", envs=2, fish=8, init_prior=str(tiny_run / "prior.npz"),
+                    init_prior_sha256=prior.metadata["npz_sha256"])
+    trainer = Trainer(run, tmp_path / "ft", load_species("tuna"))
+    trainer.start(resume=False)
+    obs = np.random.default_rng(0).normal(size=(32, prior.obs_dim)).astype(np.float32)
+    import torch
+
+    ours = trainer.ppo.act_deterministic(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(ours, prior.act(obs), atol=1e-5)
+
+    assert main(["train", "--task", "alignment", "--out", str(tmp_path / "x"), "--steps", "2048",
+                 "--init-prior", str(tiny_run / "prior.npz"), *TINY]) == 2
+    assert "trained for 'circling'" in capsys.readouterr().err
+    out = tmp_path / "ft2"
+    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048",
+                 "--init-prior", str(tiny_run / "prior.npz"), *TINY]) == 0
+    meta = json.loads((out / "prior.json").read_text())
+    assert meta["fine_tuned_from"]["npz_sha256"] == prior.metadata["npz_sha256"]
+    log = rows(out / "log.csv")
+    assert float(log[0]["approx_kl"]) == 0.0  # the first updates train the critic alone
+
+
+def test_feeding_trains_with_more_food_and_evaluates_with_the_default(tmp_path):
+    out = tmp_path / "feed"
+    assert main(["train", "--task", "feeding", "--food", "32", "--feed-reach", "1.5", "--out", str(out),
+                 "--steps", "1024", *TINY]) == 0
+    meta = json.loads((out / "prior.json").read_text())
+    assert meta["training_task_overrides"] == {"food_per_env": 32, "feed_reach_bl": 1.5}
+    saved = json.loads((out / "run.json").read_text())
+    assert saved["run"]["train_task"] == {"food_per_env": 32, "feed_reach_bl": 1.5}
+
+
+def test_cloning_a_rule_controller_fits_its_actions():
+    """--init-controller: the cloned actor is far closer to the teacher than the untrained one."""
+    from cbil_taichi.config import CageConfig, TaskConfig, load_species
+    from cbil_taichi.learn.clone import CLONE_LOG_STD, clone_controller
+    from cbil_taichi.learn.ppo import PPO, PPOConfig
+    from cbil_taichi.learn.vec_env import SchoolEnv
+
+    env = SchoolEnv(load_species("tuna"), CageConfig(), TaskConfig(name="cohesion"), num_envs=2,
+                    agents_per_env=20)
+    ppo = PPO.for_env(env, PPOConfig(hidden=(64, 64)))
+    report = clone_controller(env, ppo, "boids", steps=100, seed=0)
+    assert report["clone_samples"] == 100 * 40
+    assert report["clone_mse_held_out"] < 0.6 * report["clone_mse_before"]
+    assert float(ppo.model.log_std[0]) == CLONE_LOG_STD

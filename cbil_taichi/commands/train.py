@@ -3,7 +3,7 @@
 import shlex
 from pathlib import Path
 
-from ..cli_support import non_negative_int, positive_int
+from ..cli_support import non_negative_int, positive_float, positive_int
 from ..config import TASKS, load_species
 from ..errors import UserError
 
@@ -21,6 +21,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--direction", default="both", choices=("clockwise", "counterclockwise", "both"),
                         help="circling: direction(s) to train; 'both' makes one prior for either")
+    parser.add_argument("--food", type=positive_int, default=None,
+                        help="feeding: food items per environment while training (default: the task's 4; "
+                             "more makes the sparse reward easier to learn, evaluation keeps 4)")
+    parser.add_argument("--feed-reach", type=positive_float, default=None,
+                        help="feeding: reach in body lengths while training (default: the task's 0.3; "
+                             "evaluation keeps 0.3)")
+    parser.add_argument("--learning-rate", type=positive_float, default=None,
+                        help="Adam learning rate (default 3e-4, the paper's; lower suits fine-tuning)")
+    parser.add_argument("--anneal-lr", action="store_true",
+                        help="decay the learning rate linearly to 0 by --steps (settles the final policy)")
+    parser.add_argument("--init-prior", default=None,
+                        help="fine-tune: start from this motion prior's policy (.npz) instead of from scratch")
+    parser.add_argument("--init-controller", default=None, choices=("rules", "boids"),
+                        help="start from a behaviour-cloned copy of this rule controller, then PPO")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -34,6 +48,10 @@ def run(args) -> int:
     if args.task not in TASKS:
         raise UserError(f"--task {args.task}: unknown task; choose one of {', '.join(TASKS)}")
     species = load_species(args.species)
+    train_task = {k: v for k, v in (("food_per_env", args.food), ("feed_reach_bl", args.feed_reach))
+                  if v is not None}
+    if train_task and args.task != "feeding":
+        raise UserError(f"--food and --feed-reach apply to --task feeding only, not {args.task}; drop them")
     if args.export is not None and not args.export.endswith(".npz"):
         raise UserError(f"--export {args.export}: the prior path must end in .npz")
     from ..runtime import init_taichi
@@ -47,21 +65,48 @@ def run(args) -> int:
     from ..learn.trainer import RunConfig, Trainer
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
-    run = RunConfig(task=args.task, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
-                    direction=args.direction)
+    init_sha = None
+    if args.init_prior is not None and args.init_controller is not None:
+        raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
+    if args.init_prior is not None:
+        from ..learn.prior import load_prior
+
+        start = load_prior(args.init_prior)
+        start.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
+        if start.metadata["task"] != args.task:
+            raise UserError(f"--init-prior {args.init_prior} was trained for {start.metadata['task']!r}, "
+                            f"not {args.task!r}; pass a {args.task} prior or start from scratch")
+        init_sha = start.metadata["npz_sha256"]
+    from ..learn.ppo import PPOConfig
+    from ..learn.trainer import TRAIN_PPO
+
+    ppo = dict(TRAIN_PPO)
+    if args.learning_rate is not None:
+        ppo["learning_rate"] = args.learning_rate
+    if args.anneal_lr:
+        per_update = PPOConfig(**ppo).num_steps * args.envs * args.fish
+        ppo.update(anneal_lr=True, total_updates=-(-args.steps // per_update))
+    run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
+                    direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
+                    train_task=train_task, init_controller=args.init_controller)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
     row = trainer.train(args.steps, progress=not args.quiet)
     from ..evaluation import evaluate_prior_object
 
-    result = evaluate_prior_object(trainer.ppo, trainer.task, species, episodes=2, seed=args.seed + 1)
+    result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1)
     meta = {"task": args.task, "species": species.name, "obs_layout": OBS_LAYOUT,
             "obs_layout_version": OBS_LAYOUT_VERSION, "training_command": command,
             "steps": int(trainer.ppo.global_step), "final_task_return": round(result["task_return"], 4),
             "final_collisions_per_fish_minute": round(result["collisions_per_fish_minute"], 4),
             "direction": args.direction if args.task == "circling" else None,
-            "training_seconds": round(trainer.elapsed, 1), "envs": args.envs, "fish": args.fish}
+            "training_seconds": round(trainer.elapsed, 1), "envs": args.envs, "fish": args.fish,
+            "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": train_task}
+    if args.init_prior is not None:
+        meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
+                                   ("training_command", "steps", "training_seconds", "npz_sha256",
+                                    "fine_tuned_from")}
     out = export_prior(Path(args.out) / "prior.npz", trainer.ppo, None, meta)
     from ..learn.curves import plot_training_log
 

@@ -25,6 +25,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--config-json", default=None, metavar="JSON|FILE",
                         help="MVAEConfig overrides as a JSON object or a .json file, e.g. "
                              "'{\"embed_dim\": 32, \"depth\": 1}' (tests use a tiny model this way)")
+    parser.add_argument("--precision", default="auto", choices=("auto", "float32", "bfloat16"),
+                        help="auto (default): bfloat16 autocast where the CPU has native bfloat16 "
+                             "(AMX / AVX512-BF16; about 1.5x faster here), else float32")
+    parser.add_argument("--real-weight", type=int, default=1,
+                        help="times each real (not rendered) training clip is seen per epoch (default 1)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -50,7 +55,8 @@ def command_line(args) -> str:
     words += ["--out", args.out]
     for flag, value in (("--epochs", args.epochs), ("--minutes", args.minutes), ("--batch", args.batch),
                         ("--lr", args.lr), ("--seed", args.seed), ("--threads", args.threads),
-                        ("--checkpoint-minutes", args.checkpoint_minutes), ("--config-json", args.config_json)):
+                        ("--checkpoint-minutes", args.checkpoint_minutes), ("--config-json", args.config_json),
+                        ("--precision", args.precision), ("--real-weight", args.real_weight)):
         if value is not None:
             words += [flag, str(value)]
     if args.resume:
@@ -70,6 +76,7 @@ def run(args) -> int:
                              config=parse_config(args.config_json), epochs=args.epochs, minutes=args.minutes,
                              batch=args.batch, lr=args.lr, seed=args.seed, resume=args.resume,
                              checkpoint_seconds=60.0 * args.checkpoint_minutes, threads=args.threads,
+                             precision=args.precision, real_weight=args.real_weight,
                              command=command_line(args),
                              progress=not args.quiet)
     train(settings)

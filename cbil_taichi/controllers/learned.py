@@ -5,6 +5,7 @@ import torch
 
 from ..config import TaskConfig
 from ..errors import UserError
+from ..learn.precision import PRECISIONS
 from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION, Observer
 from ..sim.tasks import TaskState
 from .base import Controller
@@ -16,18 +17,22 @@ class LearnedController(Controller):
     ``task`` sets the goal the prior is steered by (circling direction and desired speed v*,
     food for feeding, ranks for chasing); its name must be the prior's task. The observation
     buffer is a torch tensor the Taichi kernel fills in place; the network runs in torch without
-    autograd on it.
+    autograd on it. ``precision`` is the prior's ("auto": bfloat16 matrix products for large
+    schools on CPUs that have them, else float32; see ``cbil_taichi.learn.prior``).
     """
 
     name = "learned"
 
-    def __init__(self, prior, task: TaskConfig, seed: int = 0):
+    def __init__(self, prior, task: TaskConfig, seed: int = 0, precision: str = "auto"):
         if prior.metadata["task"] != task.name:
             raise UserError(f"motion prior {prior.path.name} was trained for task '{prior.metadata['task']}', "
                             f"not '{task.name}'; pass a {task.name} prior")
         self.prior = prior
         self.task = task.validate()
         self.seed = seed
+        if precision not in PRECISIONS:
+            raise UserError(f"precision '{precision}' must be one of {', '.join(PRECISIONS)}")
+        self.precision = precision
 
     def bind(self, school) -> None:
         super().bind(school)
@@ -43,4 +48,4 @@ class LearnedController(Controller):
 
     def act(self, school) -> np.ndarray:
         self.observer.observe(self._obs)
-        return self.prior.act(self._obs.numpy())
+        return self.prior.act(self._obs.numpy(), self.precision)

@@ -94,6 +94,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from ..errors import UserError
+from .precision import resolve
 
 LOGVAR_MIN, LOGVAR_MAX = -12.0, 8.0
 ACTIVE_KL_THRESHOLD = 0.01
@@ -119,6 +120,7 @@ class MVAEConfig:
     decoder_dim: int = 64
     decoder_depth: int = 1
     decoder_heads: int = 2
+    decoder: str = "transformer"  # "transformer" (token blocks) or "conv" (transposed 3-D convolutions)
     recon_loss: str = "bce"  # "bce" (default) or "mse" (the paper's formula)
     recon_reduction: str = "frame_sum"  # "frame_sum" (the paper's L_R) or "pixel_mean"
     pos_weight: float = 1.0  # BCE weight of foreground pixels (1 = plain BCE)
@@ -150,6 +152,12 @@ class MVAEConfig:
             problems.append(f"mlp_ratio must be > 0 (got {self.mlp_ratio!r})")
         if not (float(self.pos_weight) > 0 and math.isfinite(self.pos_weight)):
             problems.append(f"pos_weight must be > 0 (got {self.pos_weight!r})")
+        if self.decoder not in ("transformer", "conv"):
+            problems.append(f"decoder must be 'transformer' or 'conv' (got {self.decoder!r})")
+        elif self.decoder == "conv" and (self.patch & (self.patch - 1) or self.decoder_dim < 2 ** (
+                self.patch.bit_length() - 1)):
+            problems.append(f"a conv decoder needs patch a power of 2 and decoder_dim >= patch "
+                            f"(got patch {self.patch}, decoder_dim {self.decoder_dim})")
         if self.recon_loss not in ("bce", "mse"):
             problems.append(f"recon_loss must be 'bce' or 'mse' (got {self.recon_loss!r})")
         if self.recon_reduction not in ("frame_sum", "pixel_mean"):
@@ -260,8 +268,31 @@ class Block(nn.Module):
         return x + self.fc2(F.gelu(self.fc1(self.norm2(x))))
 
 
+class ConvDecoder(nn.Module):
+    """Token grid [B, N, C] -> pixel logits [B, T, H, W] by transposed 3-D convolutions: each
+    stage doubles the resolution in y and x and halves the channels (log2(patch) stages, kernel 3
+    in time so neighbouring tubelets mix), then one layer spreads each tubelet over its frames."""
+
+    def __init__(self, cfg: "MVAEConfig"):
+        super().__init__()
+        self.cfg = cfg
+        layers: list[nn.Module] = []
+        c = cfg.decoder_dim
+        for _ in range(cfg.patch.bit_length() - 1):
+            layers += [nn.ConvTranspose3d(c, c // 2, (3, 4, 4), (1, 2, 2), (1, 1, 1)), nn.GELU()]
+            c //= 2
+        self.up = nn.Sequential(*layers)
+        self.out = nn.ConvTranspose3d(c, 1, (cfg.tubelet, 3, 3), (cfg.tubelet, 1, 1), (0, 1, 1))
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        gt, gh, gw = self.cfg.grid
+        x = tokens.transpose(1, 2).reshape(tokens.shape[0], -1, gt, gh, gw)
+        return self.out(self.up(x))[:, 0]
+
+
 def kl_per_dim(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """KL(N(mu, exp(logvar)) || N(0, 1)) of every latent dimension: 1/2 (mu^2 + sigma^2 - log sigma^2 - 1)."""
+    mu, logvar = mu.float(), logvar.float()  # float32 even under bfloat16 autocast
     return 0.5 * (mu.square() + logvar.exp() - logvar - 1.0)
 
 
@@ -285,10 +316,13 @@ class MaskedVideoAutoEncoder(nn.Module):
         self.to_latent = nn.Linear(d, 2 * cfg.latent_dim)
         self.from_latent = nn.Linear(cfg.latent_dim, n * dd)
         self.register_buffer("pos_dec", sincos_3d(cfg.grid, dd), persistent=False)
-        self.dec_blocks = nn.ModuleList(Block(dd, cfg.decoder_heads, cfg.mlp_ratio)
-                                        for _ in range(cfg.decoder_depth))
-        self.dec_norm = nn.LayerNorm(dd)
-        self.to_pixels = nn.Linear(dd, cfg.patch_dim)
+        if cfg.decoder == "conv":
+            self.conv_decoder = ConvDecoder(cfg)
+        else:
+            self.dec_blocks = nn.ModuleList(Block(dd, cfg.decoder_heads, cfg.mlp_ratio)
+                                            for _ in range(cfg.decoder_depth))
+            self.dec_norm = nn.LayerNorm(dd)
+            self.to_pixels = nn.Linear(dd, cfg.patch_dim)
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -306,8 +340,9 @@ class MaskedVideoAutoEncoder(nn.Module):
     def set_output_bias(self, foreground_rate: float) -> None:
         """Start the decoder at the data's foreground rate (logit of the mean pixel), not at 0.5."""
         p = float(np.clip(foreground_rate, 1e-4, 1 - 1e-4))
+        out = self.conv_decoder.out if self.config.decoder == "conv" else self.to_pixels
         with torch.no_grad():
-            self.to_pixels.bias.fill_(math.log(p / (1 - p)))
+            out.bias.fill_(math.log(p / (1 - p)))
 
     # -- tokens -------------------------------------------------------------------------------
 
@@ -370,6 +405,8 @@ class MaskedVideoAutoEncoder(nn.Module):
         """Latents [B, J] -> pixel logits [B, T, H, W] (every pixel of every frame)."""
         cfg = self.config
         x = self.from_latent(z).reshape(z.shape[0], cfg.num_tokens, cfg.decoder_dim) + self.pos_dec
+        if cfg.decoder == "conv":
+            return self.conv_decoder(x)
         for blk in self.dec_blocks:
             x = blk(x)
         return self.unpatchify(self.to_pixels(self.dec_norm(x)))
@@ -427,15 +464,16 @@ class MaskedVideoAutoEncoder(nn.Module):
 
     # -- inference ----------------------------------------------------------------------------
 
-    def _batched(self, fn, data, batch_size: int):
+    def _batched(self, fn, data, batch_size: int, precision: str = "float32"):
         was_training = self.training
         self.eval()
         torch_in = isinstance(data, torch.Tensor)
+        half = resolve(precision, len(data), BF16_MIN_CLIPS) == "bfloat16"
         try:
             outs = []
-            with torch.inference_mode():
+            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=half):
                 for i in range(0, len(data), batch_size):
-                    outs.append(fn(_as_tensor(data[i:i + batch_size])))
+                    outs.append(fn(_as_tensor(data[i:i + batch_size])).float())
                 result = torch.cat(outs) if outs else None
         finally:
             self.train(was_training)
@@ -443,23 +481,29 @@ class MaskedVideoAutoEncoder(nn.Module):
             raise UserError("nothing to encode: no clips were given")
         return result.clone() if torch_in else result.numpy()
 
-    def encode(self, clips, batch_size: int = 256):
+    def encode(self, clips, batch_size: int = 256, precision: str = "float32"):
         """Deterministic implicit states: the posterior mean of unmasked clips, eval mode, no grad.
 
         ``clips``: [N, T, H, W] numpy (bool or float) or torch. Returns float32 [N, J], a numpy
         array for numpy input and a tensor for tensor input. The model's train/eval mode is kept.
+        ``precision`` "bfloat16" (or "auto" on a CPU with native bfloat16) runs under bfloat16
+        autocast, about twice as fast here, with latents within 0.5 % (``learn/precision.py``).
         """
-        return self._batched(lambda x: self.encode_stats(x)[0], clips, batch_size)
+        return self._batched(lambda x: self.encode_stats(x)[0], clips, batch_size, precision)
 
-    def encode_with_logvar(self, clips, batch_size: int = 256):
+    def encode_with_logvar(self, clips, batch_size: int = 256, precision: str = "float32"):
         """Like :meth:`encode` but [N, 2J]: mean and log-variance side by side."""
-        return self._batched(lambda x: torch.cat(self.encode_stats(x), dim=1), clips, batch_size)
+        return self._batched(lambda x: torch.cat(self.encode_stats(x), dim=1), clips, batch_size, precision)
 
     def decode(self, z, batch_size: int = 256):
         """Latents [N, J] -> pixel probabilities [N, T, H, W] in [0, 1] (numpy in, numpy out)."""
         if isinstance(z, np.ndarray) and (z.ndim != 2 or z.shape[1] != self.config.latent_dim):
             raise UserError(f"latents have shape {z.shape}; this MVAE takes [N, {self.config.latent_dim}]")
         return self._batched(lambda x: torch.sigmoid(self.decode_logits(x)), z, batch_size)
+
+
+BF16_MIN_CLIPS = 64
+"""Below this many clips "auto" encodes in float32."""
 
 
 def active_dimensions(model: MaskedVideoAutoEncoder, clips, threshold: float = ACTIVE_KL_THRESHOLD,

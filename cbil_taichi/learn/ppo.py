@@ -319,8 +319,11 @@ class PPO:
             group["lr"] = lr
         return lr
 
-    def update(self) -> dict[str, float]:
+    def update(self, value_only: bool = False) -> dict[str, float]:
         """PPO epochs over the buffer; returns metrics and empties the buffer.
+
+        ``value_only`` trains the critic alone (the policy stays as it is): the warm-up of a run
+        that starts from a motion prior's actor, whose critic is still untrained.
 
         Metrics: policy_loss, value_loss, entropy, approx_kl (k3 estimator), old_approx_kl,
         clip_fraction (means over the minibatch steps taken), explained_variance, learning_rate,
@@ -367,7 +370,7 @@ class PPO:
                 else:
                     v_loss = 0.5 * (new_value - b_returns[mb]).square().mean()
                 ent = entropy.mean()
-                loss = pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
+                loss = cfg.vf_coef * v_loss if value_only else pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
 
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()

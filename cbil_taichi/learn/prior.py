@@ -21,6 +21,11 @@ numpy 2.4 OpenBLAS), M = 10,000 agents, obs_dim 64, 4x128 tanh, act_dim 3, best 
 torch 7.9 ms vs numpy 8.5 ms. torch (inference_mode, addmm on pre-transposed [in, out] weights,
 in-place tanh) was faster in every quiet run, so ``Prior.act`` uses it; ``Prior.act_numpy`` is
 kept as the reference implementation (equal to within 2e-5, see tests/test_prior.py).
+
+Precision: ``act(obs, precision="bfloat16")`` runs the matrix products in bfloat16 (float32
+accumulation, tanh and clipping in float32), which CPUs with AMX or AVX512-BF16 execute several
+times faster than float32; actions then differ by about 1e-2. ``precision="auto"`` (what the
+learned controller uses) picks bfloat16 only for large batches on such a CPU (``precision.py``).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from ..atomic import atomic_path
 from ..errors import UserError
 from .networks import ACTIVATIONS, ActorCritic
 from .normalize import RunningMeanStd
+from .precision import resolve
 
 PRIOR_FORMAT = "cbil-motion-prior"
 PRIOR_FORMAT_VERSION = 1
@@ -136,6 +142,10 @@ def export_prior(path_npz: str | Path, ppo_or_actor, normaliser: RunningMeanStd 
     return npz_path
 
 
+BF16_MIN_BATCH = 4096
+"""Below this many agents a float32 forward pass is fast enough that bfloat16 gains little."""
+
+
 class Prior:
     """A loaded motion prior (use ``load_prior``): deterministic actions for a batch of agents."""
 
@@ -162,6 +172,7 @@ class Prior:
         self._torch = [(torch.from_numpy(w), torch.from_numpy(b)) for w, b in zip(self._weights_t, biases)]
         self._torch_mean = torch.from_numpy(obs_mean)
         self._torch_inv_std = torch.from_numpy(self._inv_std)
+        self._bf16 = [(w.to(torch.bfloat16), b) for w, b in self._torch]
 
     def _check(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
@@ -169,15 +180,23 @@ class Prior:
             raise ValueError(f"prior {self.path.name} takes obs [M, {self.obs_dim}], got {obs.shape}")
         return obs
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Deterministic actions float32 [M, act_dim] in [-1, 1] for obs float32 [M, obs_dim]."""
-        x = torch.from_numpy(self._check(obs))
+    def act(self, obs: np.ndarray, precision: str = "float32") -> np.ndarray:
+        """Deterministic actions float32 [M, act_dim] in [-1, 1] for obs float32 [M, obs_dim].
+
+        ``precision``: "float32", "bfloat16" (matrix products only) or "auto" (see module doc)."""
+        obs = self._check(obs)
+        precision = resolve(precision, obs.shape[0], BF16_MIN_BATCH)
+        x = torch.from_numpy(obs)
         act_fn = torch.tanh if self.activation == "tanh" else torch.nn.functional.elu
+        half = precision == "bfloat16"
         with torch.inference_mode():
             h = ((x - self._torch_mean) * self._torch_inv_std).clamp_(-self.obs_clip, self.obs_clip)
             last = len(self._torch) - 1
-            for i, (w, b) in enumerate(self._torch):
-                h = torch.addmm(b, h, w)  # w is [in, out], contiguous: the fastest GEMM layout here
+            for i, (w, b) in enumerate(self._bf16 if half else self._torch):
+                if half:  # bf16 GEMM; bias, activation and the next input's rounding in float32
+                    h = torch.mm(h.to(torch.bfloat16), w).float().add_(b)
+                else:
+                    h = torch.addmm(b, h, w)  # w is [in, out], contiguous: the fastest GEMM layout here
                 if i < last:
                     h = h.tanh_() if self.activation == "tanh" else act_fn(h)
             return h.clamp_(-1.0, 1.0).numpy()

@@ -44,6 +44,7 @@ from ..errors import UserError
 from ..video.clips import TEST, TRAIN, ClipSet
 from . import checkpoint as ckpt
 from .mvae import MaskedVideoAutoEncoder, MVAEConfig, active_dimensions, active_units
+from .precision import resolve
 
 TARGET_BCE_RATIO = 0.5
 TARGET_ACTIVE_DIMS = 10
@@ -65,6 +66,8 @@ class TrainSettings:
     resume: bool = False
     checkpoint_seconds: float = 120.0
     threads: int | None = None
+    precision: str = "auto"  # matrix products in bfloat16 autocast ("auto": where the CPU has it)
+    real_weight: int = 1  # each real (non-rendered) training clip appears this many times per epoch
     command: str = ""
     progress: bool = True
 
@@ -91,6 +94,8 @@ def validate(s: TrainSettings) -> None:
         raise UserError(f"--lr {s.lr}: give a positive learning rate such as 1e-3")
     if s.seed < 0:
         raise UserError(f"--seed {s.seed}: use a seed >= 0")
+    if s.real_weight < 1:
+        raise UserError(f"--real-weight {s.real_weight}: use 1 (no extra weight) or more")
     if not s.data:
         raise UserError("no --data clip files given")
 
@@ -320,7 +325,11 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     if s.threads:
         torch.set_num_threads(s.threads)
     epochs = s.epochs if s.epochs is not None else (None if s.minutes is not None else DEFAULT_EPOCHS)
-    steps_per_epoch = max(1, len(train_idx) // s.batch)
+    real = ~np.char.startswith(clipset.source.astype(str), "sim:")
+    # the epoch's sampling list: real clips repeated real_weight times, so that the few real
+    # recordings are not drowned by the many rendered clips
+    epoch_idx = np.sort(np.concatenate([train_idx] + [train_idx[real[train_idx]]] * (s.real_weight - 1)))
+    steps_per_epoch = max(1, len(epoch_idx) // s.batch)
     batch = min(s.batch, len(train_idx))
 
     torch.manual_seed(s.seed)
@@ -331,7 +340,7 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     baseline = pixel_baseline(all_clips[train_idx])
     step = epoch = pos = 0
     elapsed_before = 0.0
-    perm = rng.permutation(train_idx)
+    perm = rng.permutation(epoch_idx)
     if resume_arrays is not None:
         ckpt.load_state(model, resume_arrays, ckpt_npz)
         load_optimizer(opt, resume_arrays, ckpt_npz)
@@ -350,7 +359,8 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     common_meta = {"data": summaries, "data_fingerprint": fingerprint, "command": s.command,
                    "settings": {"batch": batch, "lr": s.lr, "weight_decay": s.weight_decay,
                                 "warmup_steps": s.warmup_steps, "seed": s.seed, "epochs": epochs,
-                                "minutes": s.minutes, "threads": torch.get_num_threads()},
+                                "minutes": s.minutes, "threads": torch.get_num_threads(),
+                                "precision": s.precision, "real_weight": s.real_weight},
                    "test_set": test_desc, "train_clips": int(len(train_idx)), "test_clips": int(len(test_idx))}
     eval_idx = test_idx[np.linspace(0, len(test_idx) - 1, min(EVAL_CLIPS, len(test_idx))).astype(int)]
 
@@ -373,6 +383,7 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     last_ckpt = time.monotonic()
     out_of_time = False
     model.train()
+    half = resolve(s.precision, batch, 1) == "bfloat16"
     log(f"training MVAE on {len(train_idx)} clips ({len(test_idx)} test, {test_desc}); "
         f"{sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters, batch {batch}, "
         f"{steps_per_epoch} steps/epoch, " + (f"{epochs} epochs" if epochs else "") +
@@ -389,7 +400,8 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
             lr = lr_at(s, step, frac)
             for g in opt.param_groups:
                 g["lr"] = lr
-            out = model.loss(x, generator=gen)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=half):
+                out = model.loss(x, generator=gen)
             if not torch.isfinite(out["total"]):
                 raise UserError(f"training diverged at step {step} (loss {out['total'].item()}); "
                                 f"retry with a lower --lr than {s.lr:g}")
@@ -414,7 +426,7 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
         if pos + batch > len(perm):  # epoch complete
             epoch += 1
             pos = 0
-            perm = rng.permutation(train_idx)
+            perm = rng.permutation(epoch_idx)
             ev = evaluate(model, all_clips[eval_idx], baseline)
             mean = sums / max(n_steps, 1)
             row = {"epoch": epoch, "step": step, "train_loss": f"{mean[0]:.4f}", "train_recon": f"{mean[1]:.4f}",
@@ -435,8 +447,14 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
         raise UserError("the time budget ended before the first step; give more --minutes")
 
     metrics = evaluate(model, all_clips[test_idx], baseline, masked_too=True, seed=s.seed)
+    real_test, real_train = test_idx[real[test_idx]], train_idx[real[train_idx]]
+    gate = metrics
+    if len(real_test) and len(real_train):
+        # the target is on held-out real clips, against the mean of the real training clips
+        metrics["real"] = gate = evaluate(model, all_clips[real_test], pixel_baseline(all_clips[real_train]))
     metrics["targets"] = {"bce_ratio_max": TARGET_BCE_RATIO, "active_dims_min": TARGET_ACTIVE_DIMS,
-                          "met": bool(metrics["bce_ratio"] <= TARGET_BCE_RATIO
+                          "on": "real test clips" if gate is not metrics else "all test clips",
+                          "met": bool(gate["bce_ratio"] <= TARGET_BCE_RATIO
                                       and metrics["active_dims"] >= TARGET_ACTIVE_DIMS)}
     model.eval()
     meta = {**common_meta, "metrics": metrics, "training": {"epochs": epoch, "steps": step,
@@ -447,6 +465,7 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
         f"{metrics['baseline_bce']:.4f} (ratio {metrics['bce_ratio']:.3f}, MSE ratio {metrics['mse_ratio']:.3f}), "
         f"active dims {metrics['active_dims']} of {s.config.latent_dim} "
         f"({metrics['active_units']} with a mean that varies over the clips)"
+        + (f"; real test clips: ratio {metrics['real']['bce_ratio']:.3f}" if "real" in metrics else "")
         + ("" if metrics["targets"]["met"] else
            f"; below target (ratio <= {TARGET_BCE_RATIO}, active >= {TARGET_ACTIVE_DIMS}): train longer"))
     return ckpt.read_pair(paths["final"])[1]

@@ -25,13 +25,18 @@ from ..config import CageConfig, SpeciesConfig, TaskConfig
 from ..errors import UserError
 from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 from .ppo import PPO, PPOConfig, load_checkpoint, rollout, save_checkpoint
-from .vec_env import SchoolEnv
+from .vec_env import HEADING_SPREAD_DEG, SchoolEnv
 
 TRAIN_PPO = {"update_epochs": 5, "num_minibatches": 8, "init_log_std": -1.0}
 """PPO settings of `cbil train` where they differ from PPOConfig's defaults: 800 agents x 64 steps
 give 51,200 transitions per update, so more, smaller minibatch steps than ML-Agents' 3 x 4 are
 needed to learn in minutes; a smaller initial action noise (std 0.37) keeps a school from
 colliding while it learns."""
+
+CRITIC_WARMUP_UPDATES = 4
+"""Updates that train only the critic when a run starts from a prior or a cloned controller: neither
+brings a critic,
+and advantages from an untrained one would first unlearn the policy."""
 
 LOG_FIELDS = ["update", "agent_steps", "seconds", "agent_steps_per_s", "reward", "task_return",
               "collisions_per_agent_step"]
@@ -51,6 +56,20 @@ class RunConfig:
     """Circling direction drawn per environment ('both' trains one prior for either direction)."""
     ppo: dict = dataclasses.field(default_factory=lambda: dict(TRAIN_PPO))
     """PPOConfig overrides (default TRAIN_PPO)."""
+    heading_spread_deg: float = HEADING_SPREAD_DEG
+    """Initial headings within +-this of a per-environment direction (see SchoolEnv)."""
+    train_task: dict = dataclasses.field(default_factory=dict)
+    """TaskConfig fields that differ while training only (feeding: food_per_env, feed_reach_bl:
+    more and easier food makes the sparse feeding reward frequent enough to learn from);
+    evaluation and the exported prior's task keep the defaults."""
+    init_prior: str | None = None
+    """Start from this motion prior's actor and normalisation (fine-tuning) instead of from scratch."""
+    init_prior_sha256: str | None = None
+    """The sha256 of that prior's weights, so --resume finds the same starting point."""
+    init_controller: str | None = None
+    """Start from a behaviour-cloned copy of this rule controller ('rules' or 'boids'; learn/clone.py)."""
+    clone_steps: int = 600
+    """Environment steps of teacher data for --init-controller (x envs x fish samples)."""
 
 
 def _progress(done: int, total: int, started: float, extra: str) -> None:
@@ -71,10 +90,12 @@ class Trainer:
         self.run, self.out, self.species, self.cage = run, Path(out), species, cage
         self.checkpoint_seconds = checkpoint_seconds
         self.command = command
-        task = TaskConfig(name=run.task, direction=run.direction if run.task == "circling" else "clockwise")
-        self.task = task.validate()
+        self.eval_task = TaskConfig(name=run.task, direction=run.direction if run.task == "circling"
+                                    else "clockwise").validate()
+        self.task = dataclasses.replace(self.eval_task, **run.train_task).validate()
         self.env = SchoolEnv(species, cage, self.task, num_envs=run.envs, agents_per_env=run.fish,
-                             episode_seconds=run.episode_seconds, seed=run.seed)
+                             episode_seconds=run.episode_seconds, seed=run.seed,
+                             heading_spread_deg=run.heading_spread_deg)
         cfg = PPOConfig(**run.ppo)
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
         self.log_path = self.out / "log.csv"
@@ -112,8 +133,41 @@ class Trainer:
                 raise UserError(f"{self.out} already holds a run; pass --resume to continue it or choose "
                                 "another --out")
             self.out.mkdir(parents=True, exist_ok=True)
+            if self.run.init_prior is not None:
+                self._warm_start()
+            elif self.run.init_controller is not None:
+                from .clone import clone_controller
+
+                report = clone_controller(self.env, self.ppo, self.run.init_controller, self.run.clone_steps,
+                                          self.run.seed)
+                with atomic_path(self.out / "clone.json") as tmp:
+                    tmp.write_text(json.dumps(report, indent=1))
             with atomic_path(meta_path) as tmp:
                 tmp.write_text(json.dumps(self._run_json(), indent=1))
+
+    def _warm_start(self) -> None:
+        """Copy a motion prior's actor, log-std and observation normalisation into the learner."""
+        from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
+        from .prior import load_prior
+
+        prior = load_prior(self.run.init_prior)
+        prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, self.species.name)
+        if prior.metadata["npz_sha256"] != self.run.init_prior_sha256:
+            raise UserError(f"--init-prior {self.run.init_prior} changed while the run was being set up; "
+                            "start the run again")
+        model = self.ppo.model
+        layers = model.actor_linears()
+        shapes = [tuple(layer.weight.shape) for layer in layers]
+        if shapes != [tuple(w.T.shape) for w in prior._weights_t]:
+            raise UserError(f"--init-prior {self.run.init_prior} has actor layers {prior.metadata['hidden']}, "
+                            f"this run trains {list(model.hidden)}; start from scratch or match the sizes")
+        with torch.no_grad():
+            for layer, w, b in zip(layers, prior._weights_t, prior._biases):
+                layer.weight.copy_(torch.from_numpy(w.T))
+                layer.bias.copy_(torch.from_numpy(b))
+            model.log_std.copy_(torch.from_numpy(prior.log_std))
+        # a large count keeps the prior's statistics: the actor's weights were fitted to them
+        self.ppo.obs_rms.load_state_dict({"mean": prior.obs_mean, "var": prior.obs_var, "count": 1e7})
 
     def _truncate_log(self, update: int) -> None:
         """Drop log rows written after the checkpoint we resume from."""
@@ -152,7 +206,9 @@ class Trainer:
         while ppo.global_step < total_agent_steps:
             t0 = time.perf_counter()
             obs = rollout(env, ppo, obs).clone()
-            metrics = ppo.update()
+            warm_started = self.run.init_prior is not None or self.run.init_controller is not None
+            warming_up = warm_started and ppo.num_updates < CRITIC_WARMUP_UPDATES
+            metrics = ppo.update(value_only=warming_up)
             now = time.perf_counter()
             steps = ppo.cfg.num_steps * env.num_agents
             row = {"update": ppo.num_updates, "agent_steps": ppo.global_step, "seconds": now - started,

@@ -12,7 +12,9 @@ Shapes, with M = E * N::
 The returned tensors are the environment's own buffers, filled in place by Taichi kernels (zero
 copy) and overwritten by the next step: copy what you keep. Episodes: a collision with a wall, the
 surface or another fish terminates that agent's episode (the paper); it respawns at a free place
-and its next observation starts a new episode. Every environment is laid out afresh after
+and its next observation starts a new episode. An environment starts from random positions and
+headings "within a limited range" (the paper's training set-up): one random direction per
+environment, each agent within +-``heading_spread_deg`` of it. Every environment is laid out afresh after
 ``episode_seconds`` (its agents are truncated and bootstrapped); environments start staggered so
 that resets spread over time.
 
@@ -32,6 +34,9 @@ from ..sim.school import School
 from ..sim.tasks import TaskState
 
 W_STYLE, W_BIO, W_TASK = 0.4, 0.1, 0.5
+HEADING_SPREAD_DEG = 45.0
+"""Initial headings lie within +-45 degrees of a per-environment direction (the paper's "limited
+range", which it does not quantify)."""
 
 
 @ti.data_oriented
@@ -42,7 +47,8 @@ class SchoolEnv:
 
     def __init__(self, species: SpeciesConfig, cage: CageConfig, task: TaskConfig, num_envs: int = 16,
                  agents_per_env: int = 50, episode_seconds: float = 20.0, seed: int = 0,
-                 bio: BioRewardConfig = BioRewardConfig(), style_reward=None, stagger: bool = True):
+                 bio: BioRewardConfig = BioRewardConfig(), style_reward=None, stagger: bool = True,
+                 heading_spread_deg: float = HEADING_SPREAD_DEG):
         task = task.validate()
         sim = SimConfig(num_agents=agents_per_env, num_envs=num_envs, mode="training", seed=seed)
         self.school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
@@ -56,6 +62,7 @@ class SchoolEnv:
         self.episode_steps = max(1, int(round(episode_seconds / self.school.dt)))
         self.style_reward = style_reward
         self.stagger = stagger
+        self.heading_spread_deg = float(heading_spread_deg)
         m = self.num_agents
         self.obs = torch.zeros(m, self.obs_dim)
         self.rewards = torch.zeros(m)
@@ -69,7 +76,7 @@ class SchoolEnv:
         """Lay out every environment and draw its task state; returns the first observations."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.school.reset(int(self.rng.integers(2**31)), heading="random")
+        self.school.reset(int(self.rng.integers(2**31)), heading="spread", spread_deg=self.heading_spread_deg)
         self.tasks.reset(self.rng)
         # stagger the time limits so environments do not all reset on the same step
         self.env_steps = (np.arange(self.num_envs) * self.episode_steps) // self.num_envs if self.stagger \
@@ -96,7 +103,7 @@ class SchoolEnv:
             dead = dead[~np.isin(dead // self.agents_per_env, done_envs)]
             self.school.respawn(dead, self.rng)
             if len(done_envs):
-                self.school.reset_envs(done_envs, self.rng, heading="random")
+                self.school.reset_envs(done_envs, self.rng, heading="spread", spread_deg=self.heading_spread_deg)
                 self.tasks.reset(self.rng, done_envs)
                 self.env_steps[done_envs] = 0
             else:

@@ -34,7 +34,7 @@ SETTLED_FRACTION = 0.9
 distance: the last few percent of an overlap are left to the next step instead of costing more
 passes (a pass costs as much as a third of the step at 10,000 agents)."""
 
-HEADINGS = ("random", "clockwise", "counterclockwise", "aligned")
+HEADINGS = ("random", "clockwise", "counterclockwise", "aligned", "spread")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,11 +92,13 @@ class School:
         self.step_count = 0
 
     # ------------------------------------------------------------------ reset
-    def reset(self, seed: int | None = None, heading: str = "random") -> None:
+    def reset(self, seed: int | None = None, heading: str = "random", spread_deg: float = 45.0) -> None:
         """Place every agent without overlap inside the cage, facing by ``heading``.
 
         ``heading``: 'random' (uniform yaw), 'clockwise' / 'counterclockwise' (tangent to the cage
-        axis, seen from above, with a little noise) or 'aligned' (all along +X, with noise).
+        axis, seen from above, with a little noise), 'aligned' (all along +X, with noise) or
+        'spread' (a random direction per environment, each agent within +-``spread_deg`` of it:
+        the paper's "rotation ... within a limited range").
         """
         if heading not in HEADINGS:
             raise UserError(f"heading '{heading}' must be one of {', '.join(HEADINGS)}")
@@ -111,9 +113,10 @@ class School:
                                         phases.astype(np.float32))
         self.body_length.from_numpy(lengths.astype(np.float32))
         self.step_count = 0
-        self.reset_envs(np.arange(e), rng, heading)
+        self.reset_envs(np.arange(e), rng, heading, spread_deg)
 
-    def reset_envs(self, envs, rng: np.random.Generator, heading: str = "random") -> None:
+    def reset_envs(self, envs, rng: np.random.Generator, heading: str = "random",
+                   spread_deg: float = 45.0) -> None:
         """Lay out the agents of environments ``envs`` afresh (positions, headings, speeds),
         keeping their sizes and looks; the neighbour lists are refreshed."""
         s, n = self.species, self.agents_per_env
@@ -129,6 +132,9 @@ class School:
             yaw = np.arctan2(-tangent[:, 2], tangent[:, 0]) + rng.normal(0.0, 0.15, count)
         elif heading == "aligned":
             yaw = rng.normal(0.0, 0.15, count)
+        elif heading == "spread":
+            base = np.repeat(rng.uniform(-np.pi, np.pi, len(envs)), n)
+            yaw = base + np.radians(spread_deg) * rng.uniform(-1.0, 1.0, count)
         pitch = rng.uniform(-0.1, 0.1, count)
         speed = rng.uniform(s.min_speed, s.min_speed + 0.5 * (s.max_speed - s.min_speed), count)
         ids = (envs[:, None] * n + np.arange(n)[None, :]).reshape(-1)
