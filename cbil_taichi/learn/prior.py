@@ -174,6 +174,10 @@ class Prior:
         self._torch_inv_std = torch.from_numpy(self._inv_std)
         self._bf16 = [(w.to(torch.bfloat16), b) for w, b in self._torch]
 
+    def actor_arrays(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The actor's layers as (weight [out, in], bias [out]) float32 copies, input to output."""
+        return [(np.ascontiguousarray(w.T), b.copy()) for w, b in zip(self._weights_t, self._biases)]
+
     def _check(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:

@@ -35,8 +35,7 @@ colliding while it learns."""
 
 CRITIC_WARMUP_UPDATES = 4
 """Updates that train only the critic when a run starts from a prior or a cloned controller: neither
-brings a critic,
-and advantages from an untrained one would first unlearn the policy."""
+brings a critic, and advantages from an untrained one would first unlearn the policy."""
 
 LOG_FIELDS = ["update", "agent_steps", "seconds", "agent_steps_per_s", "reward", "task_return",
               "collisions_per_agent_step"]
@@ -147,7 +146,6 @@ class Trainer:
 
     def _warm_start(self) -> None:
         """Copy a motion prior's actor, log-std and observation normalisation into the learner."""
-        from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
         from .prior import load_prior
 
         prior = load_prior(self.run.init_prior)
@@ -157,13 +155,13 @@ class Trainer:
                             "start the run again")
         model = self.ppo.model
         layers = model.actor_linears()
-        shapes = [tuple(layer.weight.shape) for layer in layers]
-        if shapes != [tuple(w.T.shape) for w in prior._weights_t]:
+        arrays = prior.actor_arrays()
+        if [tuple(layer.weight.shape) for layer in layers] != [w.shape for w, _ in arrays]:
             raise UserError(f"--init-prior {self.run.init_prior} has actor layers {prior.metadata['hidden']}, "
                             f"this run trains {list(model.hidden)}; start from scratch or match the sizes")
         with torch.no_grad():
-            for layer, w, b in zip(layers, prior._weights_t, prior._biases):
-                layer.weight.copy_(torch.from_numpy(w.T))
+            for layer, (w, b) in zip(layers, arrays):
+                layer.weight.copy_(torch.from_numpy(w))
                 layer.bias.copy_(torch.from_numpy(b))
             model.log_std.copy_(torch.from_numpy(prior.log_std))
         # a large count keeps the prior's statistics: the actor's weights were fitted to them
