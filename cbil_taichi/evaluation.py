@@ -1,7 +1,8 @@
 """`cbil evaluate` in code: a controller on the training-mode School, the paper's task return.
 
 An evaluation runs ``episodes`` environments of ``fish`` agents for ``seconds`` each (side by side,
-not staggered) from seeded random layouts and reports:
+not staggered) from seeded random layouts (random positions; headings within +-45 degrees of one
+random direction per episode, the paper's "random states ... within a limited range") and reports:
 
 * normalised task return: the mean scaled task reward r^H in [0, 1] over agents and steps
   (mean and std over episodes; the paper's Table "normalized task return", CBIL 0.78 to 0.96);
