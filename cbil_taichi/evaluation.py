@@ -58,19 +58,44 @@ def ppo_policy(ppo):
     return policy
 
 
-def controller_policy(name: str):
-    """'rules' (the task's goal-following rule controller) or 'boids' as a policy for evaluate."""
-    from .controllers.boids import BoidsController
-    from .controllers.task_rules import GoalRuleController
+def controller_policy(name: str, params: dict | None = None):
+    """'rules' (the task's goal-following rule controller) or 'boids' as a policy for evaluate;
+    ``params`` overrides fields of its parameters (GoalRuleParams or BoidsParams)."""
+    from .controllers.boids import BoidsController, BoidsParams
+    from .controllers.task_rules import GoalRuleController, GoalRuleParams
 
+    chosen = rule_params(name, params or {})
     state = {}
 
     def policy(env, obs):
         if "ctrl" not in state:
-            state["ctrl"] = GoalRuleController(env.tasks) if name == "rules" else BoidsController()
+            state["ctrl"] = (GoalRuleController(env.tasks, chosen) if name == "rules" else BoidsController(chosen))
             state["ctrl"].bind(env.school)
         return np.array(state["ctrl"].act(env.school))
     return policy
+
+
+def rule_params(name: str, overrides: dict):
+    """GoalRuleParams ('rules') or BoidsParams ('boids') with ``overrides``; a UserError names an
+    unknown controller or field."""
+    import dataclasses
+
+    from .controllers.boids import BoidsParams
+    from .controllers.task_rules import GoalRuleParams
+    from .errors import UserError
+
+    kinds = {"rules": GoalRuleParams, "boids": BoidsParams}
+    if name not in kinds:
+        raise UserError(f"controller '{name}' must be one of {', '.join(kinds)}")
+    cls = kinds[name]
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise UserError(f"{name} parameters {unknown} are unknown; known: {', '.join(sorted(known))}")
+    bad = [k for k, v in overrides.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+    if bad:
+        raise UserError(f"{name} parameters {bad} must be numbers")
+    return cls(**{k: float(v) for k, v in overrides.items()})
 
 
 def evaluate_prior_object(ppo, task: TaskConfig, species: SpeciesConfig, episodes: int = 2, seed: int = 1) -> dict:

@@ -61,6 +61,9 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "feeding", "--food", "65"], "food_per_env"),
     (["--task", "circling", "--init-prior", "missing.npz"], "not found"),
     (["--task", "circling", "--init-prior", "x.npz", "--init-controller", "boids"], "pass one of them"),
+    (["--task", "cohesion", "--init-controller", "boids", "--teacher-params", "{\"cohesoin\": 2}"], "unknown"),
+    (["--task", "cohesion", "--init-controller", "boids", "--teacher-params", "[1]"], "JSON object"),
+    (["--task", "cohesion", "--teacher-params", "{}"], "needs --init-controller"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
     assert main(["train", "--out", str(tmp_path / "r"), *args]) == 2

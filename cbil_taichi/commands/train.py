@@ -35,6 +35,8 @@ def add_arguments(parser) -> None:
                         help="fine-tune: start from this motion prior's policy (.npz) instead of from scratch")
     parser.add_argument("--init-controller", default=None, choices=("rules", "boids"),
                         help="start from a behaviour-cloned copy of this rule controller, then PPO")
+    parser.add_argument("--teacher-params", default=None, metavar="JSON",
+                        help="with --init-controller: override its parameters, e.g. '{\"cohesion\": 2.0}'")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -68,6 +70,22 @@ def run(args) -> int:
     init_sha = None
     if args.init_prior is not None and args.init_controller is not None:
         raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
+    teacher_params = {}
+    if args.teacher_params is not None:
+        if args.init_controller is None:
+            raise UserError("--teacher-params needs --init-controller rules|boids")
+        import json
+
+        try:
+            teacher_params = json.loads(args.teacher_params)
+        except json.JSONDecodeError as exc:
+            raise UserError(f"--teacher-params is not valid JSON ({exc.msg}); give an object such as "
+                            "'{\"cohesion\": 2.0}'") from None
+        if not isinstance(teacher_params, dict):
+            raise UserError("--teacher-params must be a JSON object such as '{\"cohesion\": 2.0}'")
+        from ..evaluation import rule_params
+
+        rule_params(args.init_controller, teacher_params)  # names an unknown field before any work
     if args.init_prior is not None:
         from ..learn.prior import load_prior
 
@@ -88,7 +106,8 @@ def run(args) -> int:
         ppo.update(anneal_lr=True, total_updates=-(-args.steps // per_update))
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
-                    train_task=train_task, init_controller=args.init_controller)
+                    train_task=train_task, init_controller=args.init_controller,
+                    teacher_params=teacher_params)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)

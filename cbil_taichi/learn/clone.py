@@ -17,12 +17,14 @@ rollouts still behave like the teacher."""
 
 
 @torch.no_grad()
-def collect(env, teacher: str, steps: int, seed: int, noise: float = 0.3) -> tuple[torch.Tensor, torch.Tensor]:
-    """Run ``teacher`` ('rules' or 'boids') for ``steps`` env steps; returns obs [S, D] and the
-    teacher's actions [S, 3] (S = steps x agents), the applied actions noisy by ``noise`` std."""
+def collect(env, teacher: str, steps: int, seed: int, noise: float = 0.3,
+            teacher_params: dict | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Run ``teacher`` ('rules' or 'boids', its parameters overridden by ``teacher_params``) for
+    ``steps`` env steps; returns obs [S, D] and the teacher's actions [S, 3] (S = steps x agents),
+    the applied actions noisy by ``noise`` std."""
     from ..evaluation import controller_policy
 
-    policy = controller_policy(teacher)
+    policy = controller_policy(teacher, teacher_params)
     gen = torch.Generator().manual_seed(seed)
     obs = env.reset(seed)
     xs, ys = [], []
@@ -72,9 +74,9 @@ def clone_into(ppo, obs: torch.Tensor, actions: torch.Tensor, epochs: int = 30, 
             "clone_mse_held_out": mse(held), "clone_samples": int(len(x))}
 
 
-def clone_controller(env, ppo, teacher: str, steps: int, seed: int) -> dict:
+def clone_controller(env, ppo, teacher: str, steps: int, seed: int, teacher_params: dict | None = None) -> dict:
     """:func:`collect` then :func:`clone_into`; the environment is reset afterwards by the caller."""
-    obs, actions = collect(env, teacher, steps, seed)
+    obs, actions = collect(env, teacher, steps, seed, teacher_params=teacher_params)
     report = clone_into(ppo, obs, actions, seed=seed)
-    report["teacher"] = teacher
+    report.update(teacher=teacher, teacher_params=teacher_params or {})
     return report

@@ -67,6 +67,8 @@ class RunConfig:
     """The sha256 of that prior's weights, so --resume finds the same starting point."""
     init_controller: str | None = None
     """Start from a behaviour-cloned copy of this rule controller ('rules' or 'boids'; learn/clone.py)."""
+    teacher_params: dict = dataclasses.field(default_factory=dict)
+    """Overrides of the cloned controller's parameters (GoalRuleParams or BoidsParams fields)."""
     clone_steps: int = 600
     """Environment steps of teacher data for --init-controller (x envs x fish samples)."""
 
@@ -138,7 +140,7 @@ class Trainer:
                 from .clone import clone_controller
 
                 report = clone_controller(self.env, self.ppo, self.run.init_controller, self.run.clone_steps,
-                                          self.run.seed)
+                                          self.run.seed, self.run.teacher_params)
                 with atomic_path(self.out / "clone.json") as tmp:
                     tmp.write_text(json.dumps(report, indent=1))
             with atomic_path(meta_path) as tmp:
