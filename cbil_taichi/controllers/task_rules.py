@@ -1,11 +1,11 @@
 """Rule controllers for every task: steer along the task goal g_t, keep apart, avoid the walls.
 
-The baseline a learned prior must beat on its own task (`cbil evaluate --controller rules`): for
-circling the CirclingController; for the other tasks this goal-following rule in the spirit of
-DeepFoids' rule layer (separation, wall avoidance, preferred depth) plus the task's goal of the
-paper's section 3.3 (alignment: the neighbours' mean heading; aggregation and cohesion: towards the
-neighbours' centre; chasing: towards the nearest subordinate or away from the nearest dominant;
-feeding: towards the nearest food).
+The baseline a learned prior must beat on its own task (`cbil evaluate --controller rules`): a
+goal-following rule in the spirit of DeepFoids' rule layer (separation, wall avoidance, preferred
+depth) plus the task's goal of the paper's section 3.3 (circling: the target direction d* at the
+desired speed v*; alignment: the neighbours' mean heading; aggregation and cohesion: towards the
+neighbours' centre; chasing: towards the nearest subordinate or away from the nearest dominant, at
+full speed; feeding: towards the nearest food).
 """
 
 import dataclasses
