@@ -172,7 +172,7 @@ class Prior:
         self._torch = [(torch.from_numpy(w), torch.from_numpy(b)) for w, b in zip(self._weights_t, biases)]
         self._torch_mean = torch.from_numpy(obs_mean)
         self._torch_inv_std = torch.from_numpy(self._inv_std)
-        self._bf16 = [(w.to(torch.bfloat16), b) for w, b in self._torch]
+        self._bf16 = [(w.to(torch.bfloat16), b.to(torch.bfloat16)) for w, b in self._torch]
 
     def actor_arrays(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The actor's layers as (weight [out, in], bias [out]) float32 copies, input to output."""
@@ -197,8 +197,8 @@ class Prior:
             h = ((x - self._torch_mean) * self._torch_inv_std).clamp_(-self.obs_clip, self.obs_clip)
             last = len(self._torch) - 1
             for i, (w, b) in enumerate(self._bf16 if half else self._torch):
-                if half:  # bf16 GEMM; bias, activation and the next input's rounding in float32
-                    h = torch.mm(h.to(torch.bfloat16), w).float().add_(b)
+                if half:  # bf16 GEMM with its bias; the activation in float32
+                    h = torch.addmm(b, h.to(torch.bfloat16), w).float()
                 else:
                     h = torch.addmm(b, h, w)  # w is [in, out], contiguous: the fastest GEMM layout here
                 if i < last:
