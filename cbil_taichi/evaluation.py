@@ -44,10 +44,10 @@ def evaluate(policy, task: TaskConfig, species: SpeciesConfig, episodes: int = 1
             "mean_speed": speed_sum / steps}
 
 
-def prior_policy(prior):
-    """A policy for :func:`evaluate` from a loaded prior (deterministic)."""
+def prior_policy(prior, precision: str = "float32"):
+    """A policy for :func:`evaluate` from a loaded prior (deterministic; ``precision`` as in Prior.act)."""
     def policy(env, obs):
-        return prior.act(obs.numpy())
+        return prior.act(obs.numpy(), precision)
     return policy
 
 

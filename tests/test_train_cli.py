@@ -181,4 +181,4 @@ def test_cloning_a_rule_controller_fits_its_actions():
     report = clone_controller(env, ppo, "boids", steps=100, seed=0)
     assert report["clone_samples"] == 100 * 40
     assert report["clone_mse_held_out"] < 0.6 * report["clone_mse_before"]
-    assert float(ppo.model.log_std[0]) == CLONE_LOG_STD
+    assert ppo.model.log_std.detach()[0].item() == CLONE_LOG_STD
