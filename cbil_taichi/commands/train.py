@@ -35,6 +35,8 @@ def add_arguments(parser) -> None:
                         help="fine-tune: start from this motion prior's policy (.npz) instead of from scratch")
     parser.add_argument("--init-controller", default=None, choices=("rules", "boids"),
                         help="start from a behaviour-cloned copy of this rule controller, then PPO")
+    parser.add_argument("--clone-steps", type=positive_int, default=600,
+                        help="with --init-controller: environment steps of teacher data (default 600)")
     parser.add_argument("--teacher-params", default=None, metavar="JSON",
                         help="with --init-controller: override its parameters, e.g. '{\"cohesion\": 2.0}'")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
@@ -107,7 +109,7 @@ def run(args) -> int:
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
                     train_task=train_task, init_controller=args.init_controller,
-                    teacher_params=teacher_params)
+                    teacher_params=teacher_params, clone_steps=args.clone_steps)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
