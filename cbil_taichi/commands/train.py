@@ -69,43 +69,8 @@ def run(args) -> int:
     from ..learn.trainer import RunConfig, Trainer
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
-    init_sha = None
-    if args.init_prior is not None and args.init_controller is not None:
-        raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
-    teacher_params = {}
-    if args.teacher_params is not None:
-        if args.init_controller is None:
-            raise UserError("--teacher-params needs --init-controller rules|boids")
-        import json
-
-        try:
-            teacher_params = json.loads(args.teacher_params)
-        except json.JSONDecodeError as exc:
-            raise UserError(f"--teacher-params is not valid JSON ({exc.msg}); give an object such as "
-                            "'{\"cohesion\": 2.0}'") from None
-        if not isinstance(teacher_params, dict):
-            raise UserError("--teacher-params must be a JSON object such as '{\"cohesion\": 2.0}'")
-        from ..evaluation import rule_params
-
-        rule_params(args.init_controller, teacher_params)  # names an unknown field before any work
-    if args.init_prior is not None:
-        from ..learn.prior import load_prior
-
-        start = load_prior(args.init_prior)
-        start.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
-        if start.metadata["task"] != args.task:
-            raise UserError(f"--init-prior {args.init_prior} was trained for {start.metadata['task']!r}, "
-                            f"not {args.task!r}; pass a {args.task} prior or start from scratch")
-        init_sha = start.metadata["npz_sha256"]
-    from ..learn.ppo import PPOConfig
-    from ..learn.trainer import TRAIN_PPO
-
-    ppo = dict(TRAIN_PPO)
-    if args.learning_rate is not None:
-        ppo["learning_rate"] = args.learning_rate
-    if args.anneal_lr:
-        per_update = PPOConfig(**ppo).num_steps * args.envs * args.fish
-        ppo.update(anneal_lr=True, total_updates=-(-args.steps // per_update))
+    start, init_sha, teacher_params = _starting_point(args, species.name, OBS_LAYOUT, OBS_LAYOUT_VERSION)
+    ppo = _ppo_overrides(args)
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
                     train_task=train_task, init_controller=args.init_controller,
@@ -128,6 +93,9 @@ def run(args) -> int:
         meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
                                    ("training_command", "steps", "training_seconds", "npz_sha256",
                                     "fine_tuned_from")}
+    if args.init_controller is not None:
+        meta["cloned_from"] = {"controller": args.init_controller, "teacher_params": teacher_params,
+                               "clone_steps": args.clone_steps}
     out = export_prior(Path(args.out) / "prior.npz", trainer.ppo, None, meta)
     from ..learn.curves import plot_training_log
 
@@ -141,3 +109,50 @@ def run(args) -> int:
         exported = export_prior(args.export, trainer.ppo, None, meta)
         print(f"wrote {Path(exported).resolve()}")
     return 0
+
+
+def _starting_point(args, species: str, layout: str, layout_version: int):
+    """Check --init-prior / --init-controller / --teacher-params before any work; returns the
+    starting prior (or None), its weights' sha256 and the teacher's parameter overrides."""
+    import json
+
+    if args.init_prior is not None and args.init_controller is not None:
+        raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
+    teacher_params = {}
+    if args.teacher_params is not None:
+        if args.init_controller is None:
+            raise UserError("--teacher-params needs --init-controller rules|boids")
+        try:
+            teacher_params = json.loads(args.teacher_params)
+        except json.JSONDecodeError as exc:
+            raise UserError(f"--teacher-params is not valid JSON ({exc.msg}); give an object such as "
+                            "'{\"cohesion\": 2.0}'") from None
+        if not isinstance(teacher_params, dict):
+            raise UserError("--teacher-params must be a JSON object such as '{\"cohesion\": 2.0}'")
+        from ..evaluation import rule_params
+
+        rule_params(args.init_controller, teacher_params)  # names an unknown field
+    if args.init_prior is None:
+        return None, None, teacher_params
+    from ..learn.prior import load_prior
+
+    start = load_prior(args.init_prior)
+    start.check_compatible(layout, layout_version, species)
+    if start.metadata["task"] != args.task:
+        raise UserError(f"--init-prior {args.init_prior} was trained for {start.metadata['task']!r}, "
+                        f"not {args.task!r}; pass a {args.task} prior or start from scratch")
+    return start, start.metadata["npz_sha256"], teacher_params
+
+
+def _ppo_overrides(args) -> dict:
+    """TRAIN_PPO with --learning-rate and --anneal-lr applied (annealing is fixed to --steps)."""
+    from ..learn.ppo import PPOConfig
+    from ..learn.trainer import TRAIN_PPO
+
+    ppo = dict(TRAIN_PPO)
+    if args.learning_rate is not None:
+        ppo["learning_rate"] = args.learning_rate
+    if args.anneal_lr:
+        per_update = PPOConfig(**ppo).num_steps * args.envs * args.fish
+        ppo.update(anneal_lr=True, total_updates=-(-args.steps // per_update))
+    return ppo
