@@ -13,7 +13,6 @@
 import argparse
 import time
 
-import numpy as np
 import torch
 
 from cbil_taichi.config import CageConfig, SimConfig, TaskConfig, load_species

@@ -61,8 +61,8 @@ def ppo_policy(ppo):
 def controller_policy(name: str, params: dict | None = None):
     """'rules' (the task's goal-following rule controller) or 'boids' as a policy for evaluate;
     ``params`` overrides fields of its parameters (GoalRuleParams or BoidsParams)."""
-    from .controllers.boids import BoidsController, BoidsParams
-    from .controllers.task_rules import GoalRuleController, GoalRuleParams
+    from .controllers.boids import BoidsController
+    from .controllers.task_rules import GoalRuleController
 
     chosen = rule_params(name, params or {})
     state = {}

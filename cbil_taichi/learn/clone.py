@@ -8,7 +8,6 @@ teacher drives the training environment with Gaussian noise added to the actions
 teacher's clean actions there; the actor's mean is then fitted to those actions by least squares.
 """
 
-import numpy as np
 import torch
 
 CLONE_LOG_STD = -1.5

@@ -1,7 +1,8 @@
 """Float32 or bfloat16 inference on the CPU.
 
 CPUs with AMX or AVX512-BF16 (this machine's Xeon has both) run bfloat16 matrix products through
-oneDNN several times faster than float32 (``benchmarks/bench_policy.py``, ``bench_mvae.py``).
+oneDNN several times faster than float32 (``benchmarks/bench_train.py`` inference,
+``benchmarks/bench_mvae.py`` encoding).
 Inference code takes ``precision``: "float32" (bit-stable), "bfloat16", or "auto", which picks
 bfloat16 only where the CPU has it natively and the batch is large enough to gain.
 """

@@ -10,7 +10,6 @@ A run folder holds::
 
 import csv
 import dataclasses
-import io
 import json
 import os
 import sys
