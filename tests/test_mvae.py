@@ -73,6 +73,17 @@ def test_shapes_default_size():
         model.encode(np.zeros((2, 8, 64, 64), bool))
 
 
+def test_conv_decoder_reconstructs_every_pixel():
+    model = tiny_model(decoder="conv", decoder_dim=16)
+    clips = blob_clips(4)[0]
+    p = model.decode(model.encode(clips))
+    assert p.shape == clips.shape and 0 <= p.min() and p.max() <= 1
+    model.train()
+    model.loss(clips)["total"].backward()
+    with pytest.raises(UserError, match="power of 2"):
+        MVAEConfig(decoder="conv", patch=6, height=60, width=60)
+
+
 def test_patchify_roundtrip():
     model = tiny_model()
     x = torch.rand(2, 10, 32, 32)

@@ -36,6 +36,9 @@ Decoder (reconstructs every pixel of every frame, masked or not)
     z -> one Linear to ``num_tokens * decoder_dim`` (a separate projection of z for every token
     position) + the sinusoidal positions -> ``decoder_depth`` pre-norm transformer blocks ->
     LayerNorm -> Linear to the 128 pixel logits of each tubelet -> un-patchify to [B, T, H, W].
+    ``decoder="conv"`` replaces the blocks by transposed 3-D convolutions (:class:`ConvDecoder`);
+    measured against the default after 8 minutes of training each under the same load, its
+    real-clip reconstruction ratio was worse (0.878 against 0.815), so it is an option, not the default.
 
 Loss
     ``total = recon + beta * kl``.

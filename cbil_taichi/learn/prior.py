@@ -22,8 +22,8 @@ torch 7.9 ms vs numpy 8.5 ms. torch (inference_mode, addmm on pre-transposed [in
 in-place tanh) was faster in every quiet run, so ``Prior.act`` uses it; ``Prior.act_numpy`` is
 kept as the reference implementation (equal to within 2e-5, see tests/test_prior.py).
 
-Precision: ``act(obs, precision="bfloat16")`` runs the matrix products in bfloat16 (float32
-accumulation, tanh and clipping in float32), which CPUs with AMX or AVX512-BF16 execute several
+Precision: ``act(obs, precision="bfloat16")`` runs the matrix products and their biases in
+bfloat16 (normalisation, tanh and clipping stay in float32), which CPUs with AMX or AVX512-BF16 execute several
 times faster than float32; actions then differ by about 1e-2. ``precision="auto"`` (what the
 learned controller uses) picks bfloat16 only for large batches on such a CPU (``precision.py``).
 """

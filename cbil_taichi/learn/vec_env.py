@@ -14,7 +14,8 @@ copy) and overwritten by the next step: copy what you keep. Episodes: a collisio
 surface or another fish terminates that agent's episode (the paper); it respawns at a free place
 and its next observation starts a new episode. An environment starts from random positions and
 headings "within a limited range" (the paper's training set-up): one random direction per
-environment, each agent within +-``heading_spread_deg`` of it. Every environment is laid out afresh after
+environment, each agent within +-``heading_spread_deg`` of it. Every environment is laid out
+afresh after
 ``episode_seconds`` (its agents are truncated and bootstrapped); environments start staggered so
 that resets spread over time.
 
