@@ -282,3 +282,43 @@ def test_checkpoint_errors_are_user_errors(tmp_path):
         save_checkpoint(tmp_path / "e.npz", ppo, {"bad": object()})
     assert not (tmp_path / "e.npz").exists() and not (tmp_path / "e.json").exists()
     json.loads(path.with_suffix(".json").read_text())  # untouched by the failed saves
+
+
+# -- teacher-imitation loss (kickstarting) --------------------------------------------------------
+
+def test_teacher_loss_pulls_the_policy_to_the_teacher_and_zero_weight_does_not():
+    """With a strong teacher weight and no learning signal from the reward (lr on the same loss),
+    the mean action moves to a teacher that always answers 0.5; without the weight it stays put."""
+    def run(coef):
+        cfg = PPOConfig(num_steps=16, num_minibatches=4, teacher_coef=coef, learning_rate=1e-3)
+        env = TargetEnv(num_agents=64, horizon=16)
+        ppo = PPO.for_env(env, cfg, seed=0)
+        obs = env.reset(0)
+        teacher = (lambda env, obs: torch.full((obs.shape[0], 3), 0.5)) if coef > 0 else None
+        hist = []
+        for _ in range(15):
+            obs = rollout(env, ppo, obs, teacher)
+            hist.append(ppo.update())
+        probe = torch.rand(256, 3) * 2 - 1
+        return ppo.act_deterministic(probe), hist
+
+    mean, hist = run(50.0)
+    assert (mean - 0.5).abs().mean() < 0.1
+    assert hist[-1]["teacher_loss"] < 0.2 * hist[0]["teacher_loss"]
+    free, free_hist = run(0.0)
+    assert (free - 0.5).abs().mean() > 0.2  # the reward alone wants the target, not 0.5
+    assert free_hist[-1]["teacher_loss"] == 0.0
+
+
+def test_teacher_loss_needs_teacher_actions_every_step():
+    env = TargetEnv(num_agents=8, horizon=16)
+    ppo = PPO.for_env(env, PPOConfig(num_steps=4, num_minibatches=1, teacher_coef=1.0))
+    rollout(env, ppo, env.reset(0))  # no teacher given
+    with pytest.raises(RuntimeError, match="record_teacher"):
+        ppo.update()
+    with pytest.raises(RuntimeError, match="teacher_coef > 0"):
+        plain = PPO.for_env(env, PPOConfig(num_steps=4))
+        plain.act(env.reset(0))
+        plain.record_teacher(torch.zeros(8, 3))
+    with pytest.raises(ValueError, match="teacher_coef"):
+        PPOConfig(teacher_coef=-1.0)

@@ -64,6 +64,8 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "cohesion", "--init-controller", "boids", "--teacher-params", "{\"cohesoin\": 2}"], "unknown"),
     (["--task", "cohesion", "--init-controller", "boids", "--teacher-params", "[1]"], "JSON object"),
     (["--task", "cohesion", "--teacher-params", "{}"], "needs --init-controller"),
+    (["--task", "cohesion", "--teacher-coef", "1.0"], "needs --init-controller"),
+    (["--task", "cohesion", "--init-controller", "rules", "--teacher-coef", "-1"], "--teacher-coef"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
     assert main(["train", "--out", str(tmp_path / "r"), *args]) == 2
@@ -182,3 +184,17 @@ def test_cloning_a_rule_controller_fits_its_actions():
     assert report["clone_samples"] == 100 * 40
     assert report["clone_mse_held_out"] < 0.6 * report["clone_mse_before"]
     assert ppo.model.log_std.detach()[0].item() == CLONE_LOG_STD
+
+
+def test_teacher_coef_keeps_imitating_the_cloned_teacher(tmp_path):
+    """--teacher-coef: the teacher labels every rollout; the loss is logged and the prior records it."""
+    out = tmp_path / "ks"
+    assert main(["train", "--task", "alignment", "--out", str(out), "--steps", "5120", "--init-controller", "rules",
+                 "--clone-steps", "20", "--teacher-params", "{\"wall_turn\": 1.0}", "--teacher-coef", "2.0",
+                 *TINY]) == 0
+    log = rows(out / "log.csv")
+    losses = [float(r["teacher_loss"]) for r in log]
+    assert all(np.isfinite(losses)) and max(losses) > 0
+    meta = json.loads((out / "prior.json").read_text())
+    assert meta["cloned_from"]["teacher_coef"] == 2.0
+    assert meta["cloned_from"]["teacher_params"] == {"wall_turn": 1.0}

@@ -39,6 +39,10 @@ def add_arguments(parser) -> None:
                         help="with --init-controller: environment steps of teacher data (default 600)")
     parser.add_argument("--teacher-params", default=None, metavar="JSON",
                         help="with --init-controller: override its parameters, e.g. '{\"cohesion\": 2.0}'")
+    parser.add_argument("--teacher-coef", type=positive_float, default=None,
+                        help="with --init-controller: keep imitating the teacher during PPO with this weight "
+                             "on the visited states (kickstarting; e.g. 1.0), so PPO improves on it "
+                             "rather than trading the task for the bio-inspired reward")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -70,6 +74,8 @@ def run(args) -> int:
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
     start, init_sha, teacher_params = _starting_point(args, species.name, OBS_LAYOUT, OBS_LAYOUT_VERSION)
+    if args.teacher_coef is not None and args.init_controller is None:
+        raise UserError("--teacher-coef needs --init-controller rules|boids, the teacher to imitate")
     ppo = _ppo_overrides(args)
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
@@ -95,7 +101,7 @@ def run(args) -> int:
                                     "fine_tuned_from")}
     if args.init_controller is not None:
         meta["cloned_from"] = {"controller": args.init_controller, "teacher_params": teacher_params,
-                               "clone_steps": args.clone_steps}
+                               "clone_steps": args.clone_steps, "teacher_coef": args.teacher_coef or 0.0}
     out = export_prior(Path(args.out) / "prior.npz", trainer.ppo, None, meta)
     from ..learn.curves import plot_training_log
 
@@ -152,6 +158,8 @@ def _ppo_overrides(args) -> dict:
     ppo = dict(TRAIN_PPO)
     if args.learning_rate is not None:
         ppo["learning_rate"] = args.learning_rate
+    if args.teacher_coef is not None:
+        ppo["teacher_coef"] = args.teacher_coef
     if args.anneal_lr:
         per_update = PPOConfig(**ppo).num_steps * args.envs * args.fish
         ppo.update(anneal_lr=True, total_updates=-(-args.steps // per_update))

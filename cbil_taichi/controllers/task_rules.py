@@ -27,6 +27,10 @@ class GoalRuleParams:
     walls: float = 3.0
     """Turn away from walls, surface and bottom closer than wall_look metres."""
     wall_look: float = 1.5
+    wall_turn: float = 0.0
+    """Also turn along the side walls in one sense (+ clockwise, - counterclockwise, as the circling
+    task's directions), this many times the inward push: every fish meeting a wall then turns the
+    same way, so a school stays aligned where a straight push would split it. 0: the push alone."""
     depth: float = 0.3
     """Pull towards the preferred depth."""
     inertia: float = 1.0
@@ -60,7 +64,11 @@ class GoalRuleController(Controller):
             sep_r = self.params.separation_radius_bl * school.body_length[i]
             sep, _, _, _ = neighbour_rules(school, i, sep_r)
             desired += self.params.separation * sep
-            desired += self.params.walls * school.cage.avoidance(pi, self.params.wall_look)
+            push = school.cage.avoidance(pi, self.params.wall_look)
+            desired += self.params.walls * push
+            if ti.static(self.params.wall_turn != 0.0):
+                # the inward push turned 90 degrees about +y: the circling task's clockwise tangent
+                desired += self.params.walls * self.params.wall_turn * ti.Vector([push[2], 0.0, -push[0]])
             desired[1] += self.params.depth * depth_pull(pi[1], target_y)
             speed = cruise
             if ti.static(self.tasks.task_id == 0):

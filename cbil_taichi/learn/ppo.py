@@ -110,6 +110,10 @@ class PPOConfig:
     """Initial log standard deviation of the Gaussian policy (std ~ 0.61)."""
     adam_eps: float = 1e-5
     """Adam epsilon (cleanrl's 1e-5 rather than torch's 1e-8)."""
+    teacher_coef: float = 0.0
+    """Weight of a teacher-imitation loss ``mean |mu(s) - a_teacher(s)|^2`` on the rollout's own
+    states (kickstarting, Schmitt et al. 2018): keeps the policy near a rule controller while PPO
+    improves on it. Needs ``record_teacher`` every step; 0 turns it off."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -123,6 +127,8 @@ class PPOConfig:
             problems.append("anneal_lr needs total_updates > 0")
         if self.learning_rate < 0:
             problems.append("learning_rate must be >= 0")
+        if self.teacher_coef < 0:
+            problems.append("teacher_coef must be >= 0")
         if problems:
             raise ValueError("; ".join(problems))
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -168,11 +174,15 @@ def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
 class RolloutBuffer:
     """[num_steps, M] transitions: normalised obs, raw actions, log-probs, values, rewards, dones."""
 
-    def __init__(self, num_steps: int, num_agents: int, obs_dim: int, act_dim: int, device) -> None:
+    def __init__(self, num_steps: int, num_agents: int, obs_dim: int, act_dim: int, device,
+                 with_teacher: bool = False) -> None:
         shape = (num_steps, num_agents)
         self.num_steps = num_steps
         self.obs = torch.zeros(*shape, obs_dim, device=device)
         self.actions = torch.zeros(*shape, act_dim, device=device)
+        # a teacher's actions in the same states, for PPOConfig.teacher_coef
+        self.teacher_actions = torch.zeros(*shape, act_dim, device=device) if with_teacher else None
+        self.teacher_recorded = torch.zeros(num_steps, dtype=torch.bool, device=device)
         self.logp = torch.zeros(shape, device=device)
         self.values = torch.zeros(shape, device=device)
         self.rewards = torch.zeros(shape, device=device)
@@ -204,7 +214,8 @@ class PPO:
         self.reward_scaler = (ReturnScaler(num_agents, config.gamma, clip=config.obs_clip,
                                            device=self.device)
                               if config.normalize_rewards else None)
-        self.buffer = RolloutBuffer(config.num_steps, num_agents, obs_dim, act_dim, self.device)
+        self.buffer = RolloutBuffer(config.num_steps, num_agents, obs_dim, act_dim, self.device,
+                                    with_teacher=config.teacher_coef > 0)
         self.num_updates = 0
         self.global_step = 0    # environment steps summed over agents
         # episode bookkeeping for logging (raw rewards)
@@ -247,6 +258,18 @@ class PPO:
         buf.obs[t], buf.actions[t], buf.logp[t], buf.values[t] = nobs, raw, logp, value
         buf.acted = True
         return clip_action(raw), logp, value
+
+    @torch.no_grad()
+    def record_teacher(self, actions: torch.Tensor) -> None:
+        """Store a teacher's actions [M, act_dim] for the step whose ``act()`` just ran (only
+        with ``teacher_coef > 0``): the targets of the teacher-imitation loss."""
+        buf = self.buffer
+        if buf.teacher_actions is None:
+            raise RuntimeError("record_teacher() needs PPOConfig.teacher_coef > 0")
+        if not buf.acted:
+            raise RuntimeError("record_teacher() without a preceding act()")
+        buf.teacher_actions[buf.step] = actions.to(self.device, torch.float32)
+        buf.teacher_recorded[buf.step] = True
 
     @torch.no_grad()
     def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
@@ -326,7 +349,7 @@ class PPO:
         that starts from a motion prior's actor, whose critic is still untrained.
 
         Metrics: policy_loss, value_loss, entropy, approx_kl (k3 estimator), old_approx_kl,
-        clip_fraction (means over the minibatch steps taken), explained_variance, learning_rate,
+        clip_fraction, teacher_loss (means over the minibatch steps taken), explained_variance, learning_rate,
         action_std, minibatch_steps, early_stopped, rollout_reward (mean raw reward per agent step),
         episode_return / episode_length (episodes finished in this rollout; nan if none) and
         ``reward/<name>`` for each reward term seen.
@@ -341,9 +364,14 @@ class PPO:
         b_adv, b_returns = buf.advantages.reshape(-1), buf.returns.reshape(-1)
         batch = b_obs.shape[0]
         mb_size = max(1, batch // cfg.num_minibatches)
+        b_teacher = None
+        if buf.teacher_actions is not None:
+            if not bool(buf.teacher_recorded.all()):
+                raise RuntimeError("teacher_coef > 0 needs record_teacher() at every rollout step")
+            b_teacher = buf.teacher_actions.reshape(-1, self.act_dim)
 
         sums = dict(policy_loss=0.0, value_loss=0.0, entropy=0.0, approx_kl=0.0, old_approx_kl=0.0,
-                    clip_fraction=0.0)
+                    clip_fraction=0.0, teacher_loss=0.0)
         steps, early_stopped = 0, False
         for _epoch in range(cfg.update_epochs):
             perm = torch.randperm(batch, generator=self.generator, device=self.device)
@@ -371,6 +399,11 @@ class PPO:
                     v_loss = 0.5 * (new_value - b_returns[mb]).square().mean()
                 ent = entropy.mean()
                 loss = cfg.vf_coef * v_loss if value_only else pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
+                teacher_loss = torch.zeros(())
+                if b_teacher is not None:
+                    teacher_loss = (self.model.actor(b_obs[mb]) - b_teacher[mb]).square().mean()
+                    if not value_only:
+                        loss = loss + cfg.teacher_coef * teacher_loss
 
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
@@ -380,7 +413,7 @@ class PPO:
                 steps += 1
                 for key, val in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", ent),
                                  ("approx_kl", approx_kl), ("old_approx_kl", old_approx_kl),
-                                 ("clip_fraction", clip_frac)):
+                                 ("clip_fraction", clip_frac), ("teacher_loss", teacher_loss)):
                     sums[key] += float(val.detach())
                 if cfg.target_kl is not None and float(approx_kl) > cfg.target_kl:
                     early_stopped = True
@@ -410,6 +443,7 @@ class PPO:
 
         self.num_updates += 1
         buf.step, buf.ready = 0, False
+        buf.teacher_recorded.zero_()
         return metrics
 
     # -- state --------------------------------------------------------------------------------
@@ -457,13 +491,19 @@ class PPO:
         self._ep_return = torch.as_tensor(state["ep_return"], device=self.device).float().clone()
         self._ep_length = torch.as_tensor(state["ep_length"], device=self.device).long().clone()
         self.buffer.step, self.buffer.acted, self.buffer.ready = 0, False, False
+        self.buffer.teacher_recorded.zero_()
 
 
 @torch.no_grad()
-def rollout(env, ppo: PPO, obs: torch.Tensor) -> torch.Tensor:
-    """Collect ``num_steps`` steps from ``env`` into ``ppo`` and compute returns; returns the next obs."""
+def rollout(env, ppo: PPO, obs: torch.Tensor, teacher=None) -> torch.Tensor:
+    """Collect ``num_steps`` steps from ``env`` into ``ppo`` and compute returns; returns the next obs.
+
+    ``teacher(env, obs) -> actions [M, act_dim]``, given with ``teacher_coef > 0``, labels every
+    state the policy visits (evaluated before the step, so it sees the same state)."""
     for _ in range(ppo.cfg.num_steps):
         actions, _, _ = ppo.act(obs)
+        if teacher is not None:
+            ppo.record_teacher(torch.as_tensor(teacher(env, obs), dtype=torch.float32))
         obs, rewards, terminated, truncated, info = env.step(actions)
         ppo.process_env_step(rewards, terminated, truncated, info.get("final_obs"),
                              info.get("reward_terms"))

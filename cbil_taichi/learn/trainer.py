@@ -102,6 +102,14 @@ class Trainer:
         self.checkpoint_path = self.out / "checkpoint.npz"
         self.elapsed = 0.0
         self.term_names: list[str] = []
+        self.teacher = None
+        if cfg.teacher_coef > 0:
+            if run.init_controller is None:
+                raise UserError("a teacher-imitation loss (--teacher-coef) needs --init-controller rules|boids, "
+                                "the teacher it imitates")
+            from ..evaluation import controller_policy
+
+            self.teacher = controller_policy(run.init_controller, run.teacher_params)
 
     # ------------------------------------------------------------------ run folder
     def _run_json(self) -> dict:
@@ -204,7 +212,7 @@ class Trainer:
         row: dict = {}
         while ppo.global_step < total_agent_steps:
             t0 = time.perf_counter()
-            obs = rollout(env, ppo, obs).clone()
+            obs = rollout(env, ppo, obs, self.teacher).clone()
             warm_started = self.run.init_prior is not None or self.run.init_controller is not None
             warming_up = warm_started and ppo.num_updates < CRITIC_WARMUP_UPDATES
             metrics = ppo.update(value_only=warming_up)
