@@ -335,3 +335,33 @@ def test_cli_train_resume_latents_and_bad_input(tmp_path, cli_main, capsys):
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]  # no temporary files left
     assert cli_main(["latents", "--mvae", str(tmp_path / "nope.npz"), "--data", str(data),
                      "--out", str(png)]) == 2
+
+
+def test_augment_clips_applies_symmetries_of_the_square_to_real_clips_only():
+    from cbil_taichi.learn.train_mvae import augment_clips
+
+    base = np.zeros((1, 2, 8, 8), bool)
+    base[0, :, 1, 1:4] = True   # an L in the top-left corner, the same in both frames
+    base[0, :, 1:6, 1] = True
+    clips = np.repeat(base, 400, axis=0)
+    real = np.arange(400) < 200
+    out = augment_clips(clips, real, np.random.default_rng(0))
+    assert out.shape == clips.shape and (out.sum(axis=(1, 2, 3)) == clips[0].sum()).all()
+    assert (out[:, 0] == out[:, 1]).all()  # every frame of a clip gets the same transform
+    symmetries = [np.rot90(f, k) for k in range(4) for f in (base[0, 0], base[0, 0][:, ::-1])]
+    keys = lambda frames: {next(i for i, s in enumerate(symmetries) if (s == f).all()) for f in frames}
+    assert keys(out[real, 0]) == set(range(8))          # all 8 symmetries appear on real clips
+    assert keys(out[~real, 0]) == {0, 1}                # rendered: mirrored or not, never turned
+    assert (clips == base).all()                        # the input is left as it was
+
+
+def test_cli_augment_is_recorded(tmp_path, cli_main):
+    data = write_clips(tmp_path / "clips.npz", n=40)
+    ref = write_clips(tmp_path / "ref.npz", n=40, seed=1, source="ref")
+    out = tmp_path / "aug"
+    assert cli_main(["train-mvae", "--data", str(data), "--data", str(ref), "--out", str(out), "--config-json",
+                     json.dumps(TINY), "--batch", "16", "--quiet", "--threads", "1", "--epochs", "1",
+                     "--augment", "--real-weight", "2"]) == 0
+    meta = json.loads((tmp_path / "aug.json").read_text())
+    assert meta["settings"]["augment"] is True and meta["settings"]["real_weight"] == 2
+    assert "--augment" in meta["command"] and "real" in meta["metrics"]

@@ -30,6 +30,9 @@ def add_arguments(parser) -> None:
                              "(AMX / AVX512-BF16; about 1.5x faster here), else float32")
     parser.add_argument("--real-weight", type=int, default=1,
                         help="times each real (not rendered) training clip is seen per epoch (default 1)")
+    parser.add_argument("--augment", action="store_true",
+                        help="train on random symmetries of the clips (mirror; real top-down clips also turned "
+                             "by 90-degree steps): more real data, less overfitting on longer runs")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -59,6 +62,8 @@ def command_line(args) -> str:
                         ("--precision", args.precision), ("--real-weight", args.real_weight)):
         if value is not None:
             words += [flag, str(value)]
+    if args.augment:
+        words.append("--augment")
     if args.resume:
         words.append("--resume")
     return shlex.join(words)
@@ -77,7 +82,7 @@ def run(args) -> int:
                              batch=args.batch, lr=args.lr, seed=args.seed, resume=args.resume,
                              checkpoint_seconds=60.0 * args.checkpoint_minutes, threads=args.threads,
                              precision=args.precision, real_weight=args.real_weight,
-                             command=command_line(args),
+                             augment=args.augment, command=command_line(args),
                              progress=not args.quiet)
     train(settings)
     return 0

@@ -68,11 +68,30 @@ class TrainSettings:
     threads: int | None = None
     precision: str = "auto"  # matrix products in bfloat16 autocast ("auto": where the CPU has it)
     real_weight: int = 1  # each real (non-rendered) training clip appears this many times per epoch
+    augment: bool = False  # random symmetries of each training clip (see augment_clips)
     command: str = ""
     progress: bool = True
 
 
 DEFAULT_EPOCHS = 30
+
+
+def augment_clips(clips: np.ndarray, real: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random symmetries of a batch of clips [B, T, H, W]: every clip is mirrored left-right with
+    probability 1/2; real clips (top-down tank recordings, where no direction is special) are also
+    turned by a random multiple of 90 degrees when frames are square, so each of the 8 symmetries
+    of the square is equally likely. Rendered clips keep their up (a side view has a surface).
+    Time is never reversed: that would turn a school's motion backwards."""
+    out = clips.copy()
+    flip = rng.random(len(out)) < 0.5
+    out[flip] = out[flip][..., ::-1]
+    if out.shape[2] == out.shape[3]:
+        turns = np.where(real, rng.integers(0, 4, len(out)), 0)
+        for k in (1, 2, 3):
+            sel = turns == k
+            if sel.any():
+                out[sel] = np.rot90(out[sel], k, axes=(2, 3))
+    return out
 
 
 def out_paths(out: Path) -> dict[str, Path]:
@@ -360,7 +379,8 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
                    "settings": {"batch": batch, "lr": s.lr, "weight_decay": s.weight_decay,
                                 "warmup_steps": s.warmup_steps, "seed": s.seed, "epochs": epochs,
                                 "minutes": s.minutes, "threads": torch.get_num_threads(),
-                                "precision": s.precision, "real_weight": s.real_weight},
+                                "precision": s.precision, "real_weight": s.real_weight,
+                                "augment": s.augment},
                    "test_set": test_desc, "train_clips": int(len(train_idx)), "test_clips": int(len(test_idx))}
     eval_idx = test_idx[np.linspace(0, len(test_idx) - 1, min(EVAL_CLIPS, len(test_idx))).astype(int)]
 
@@ -393,7 +413,10 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
         n_steps = 0
         while pos + batch <= len(perm):
             idx = np.sort(perm[pos:pos + batch])
-            x = torch.from_numpy(all_clips[idx]).float()
+            batch_clips = all_clips[idx]
+            if s.augment:
+                batch_clips = augment_clips(batch_clips, real[idx], rng)
+            x = torch.from_numpy(np.ascontiguousarray(batch_clips)).float()
             frac_steps = step / total_steps if total_steps else 0.0
             frac_time = (time.monotonic() - t_start) / budget if budget else 0.0
             frac = max(frac_steps, frac_time)
