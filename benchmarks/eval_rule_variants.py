@@ -23,10 +23,12 @@ def main() -> None:
     ap.add_argument("--controller", default="rules", choices=("rules", "boids"))
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--direction", default="clockwise", choices=("clockwise", "counterclockwise"),
+                    help="circling only")
     ap.add_argument("params", nargs="+", help="JSON objects of parameter overrides ('{}': the defaults)")
     args = ap.parse_args()
     init_taichi()
-    task, species = TaskConfig(name=args.task).validate(), load_species(args.species)
+    task, species = TaskConfig(name=args.task, direction=args.direction).validate(), load_species(args.species)
     print(f"| {args.controller} parameters | task return | collisions / fish-min |")
     print("|---|---:|---:|")
     for text in args.params:

@@ -322,3 +322,18 @@ def test_teacher_loss_needs_teacher_actions_every_step():
         plain.record_teacher(torch.zeros(8, 3))
     with pytest.raises(ValueError, match="teacher_coef"):
         PPOConfig(teacher_coef=-1.0)
+
+
+def test_executed_teacher_loss_ignores_differences_the_clip_removes():
+    from cbil_taichi.learn.ppo import teacher_imitation_loss
+
+    mean = torch.tensor([[3.0, -2.5, 0.2], [0.5, -3.0, 2.0]])
+    teacher = torch.tensor([[1.0, -1.0, 0.0], [1.0, 1.0, -1.0]])
+    # row 1: the first two clip to the teacher's saturated actions; only 0.2 - 0 remains
+    # row 2: 0.5 vs 1 (not saturated past), -3 vs +1 and 2 vs -1 (opposite sides) all count
+    expected = (0.2 ** 2 + 0.5 ** 2 + 4.0 ** 2 + 3.0 ** 2) / 6
+    assert teacher_imitation_loss(mean, teacher, "executed").item() == pytest.approx(expected)
+    assert teacher_imitation_loss(mean, teacher, "mse").item() == pytest.approx(
+        float((mean - teacher).square().mean()))
+    with pytest.raises(ValueError, match="teacher_loss"):
+        PPOConfig(teacher_loss="huber")

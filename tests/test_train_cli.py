@@ -64,7 +64,11 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "cohesion", "--init-controller", "boids", "--teacher-params", "{\"cohesoin\": 2}"], "unknown"),
     (["--task", "cohesion", "--init-controller", "boids", "--teacher-params", "[1]"], "JSON object"),
     (["--task", "cohesion", "--teacher-params", "{}"], "needs --init-controller"),
-    (["--task", "cohesion", "--teacher-coef", "1.0"], "needs --init-controller"),
+    (["--task", "cohesion", "--teacher-coef", "1.0"], "needs a teacher"),
+    (["--task", "cohesion", "--teacher", "rules"], "pass --teacher-coef too"),
+    (["--task", "cohesion", "--init-controller", "rules", "--teacher-loss", "executed"], "pass --teacher-coef too"),
+    (["--task", "cohesion", "--init-controller", "boids", "--teacher", "rules", "--teacher-coef", "1"],
+     "drop --teacher"),
     (["--task", "cohesion", "--init-controller", "rules", "--teacher-coef", "-1"], "--teacher-coef"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
@@ -196,5 +200,17 @@ def test_teacher_coef_keeps_imitating_the_cloned_teacher(tmp_path):
     losses = [float(r["teacher_loss"]) for r in log]
     assert all(np.isfinite(losses)) and max(losses) > 0
     meta = json.loads((out / "prior.json").read_text())
-    assert meta["cloned_from"]["teacher_coef"] == 2.0
+    assert meta["imitated_teacher"] == {"controller": "rules", "teacher_params": {"wall_turn": 1.0},
+                                        "teacher_coef": 2.0, "teacher_loss": "mse"}
     assert meta["cloned_from"]["teacher_params"] == {"wall_turn": 1.0}
+
+
+def test_teacher_coef_while_fine_tuning_a_prior(tiny_run, tmp_path):
+    out = tmp_path / "ft_teacher"
+    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "5120", "--init-prior",
+                 str(tiny_run / "prior.npz"), "--teacher", "rules", "--teacher-coef", "1.0", "--teacher-loss",
+                 "executed", *TINY]) == 0
+    meta = json.loads((out / "prior.json").read_text())
+    assert meta["imitated_teacher"]["controller"] == "rules" and "fine_tuned_from" in meta
+    assert meta["imitated_teacher"]["teacher_loss"] == "executed"
+    assert max(float(r["teacher_loss"]) for r in rows(out / "log.csv")) > 0

@@ -40,9 +40,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--teacher-params", default=None, metavar="JSON",
                         help="with --init-controller: override its parameters, e.g. '{\"cohesion\": 2.0}'")
     parser.add_argument("--teacher-coef", type=positive_float, default=None,
-                        help="with --init-controller: keep imitating the teacher during PPO with this weight "
-                             "on the visited states (kickstarting; e.g. 1.0), so PPO improves on it "
-                             "rather than trading the task for the bio-inspired reward")
+                        help="keep imitating a rule controller during PPO with this weight on the visited "
+                             "states (kickstarting; e.g. 1.0), so PPO improves on it rather than trading the "
+                             "task for the bio-inspired reward; the teacher is --init-controller's or --teacher")
+    parser.add_argument("--teacher-loss", default=None, choices=("mse", "executed"),
+                        help="with --teacher-coef: mse (default) on the raw mean action, or executed: on the "
+                             "clipped action the school performs (for fine-tuning a PPO-trained prior)")
+    parser.add_argument("--teacher", default=None, choices=("rules", "boids"),
+                        help="the rule controller --teacher-coef imitates when it is not cloned first "
+                             "(e.g. while fine-tuning an --init-prior)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -60,6 +66,7 @@ def run(args) -> int:
                   if v is not None}
     if train_task and args.task != "feeding":
         raise UserError(f"--food and --feed-reach apply to --task feeding only, not {args.task}; drop them")
+    teacher = _teacher(args)
     if args.export is not None and not args.export.endswith(".npz"):
         raise UserError(f"--export {args.export}: the prior path must end in .npz")
     from ..runtime import init_taichi
@@ -74,13 +81,11 @@ def run(args) -> int:
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
     start, init_sha, teacher_params = _starting_point(args, species.name, OBS_LAYOUT, OBS_LAYOUT_VERSION)
-    if args.teacher_coef is not None and args.init_controller is None:
-        raise UserError("--teacher-coef needs --init-controller rules|boids, the teacher to imitate")
     ppo = _ppo_overrides(args)
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
                     train_task=train_task, init_controller=args.init_controller,
-                    teacher_params=teacher_params, clone_steps=args.clone_steps)
+                    teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
@@ -101,7 +106,11 @@ def run(args) -> int:
                                     "fine_tuned_from")}
     if args.init_controller is not None:
         meta["cloned_from"] = {"controller": args.init_controller, "teacher_params": teacher_params,
-                               "clone_steps": args.clone_steps, "teacher_coef": args.teacher_coef or 0.0}
+                               "clone_steps": args.clone_steps}
+    if teacher is not None:
+        meta["imitated_teacher"] = {"controller": teacher, "teacher_params": teacher_params,
+                                    "teacher_coef": args.teacher_coef,
+                                    "teacher_loss": args.teacher_loss or "mse"}
     out = export_prior(Path(args.out) / "prior.npz", trainer.ppo, None, meta)
     from ..learn.curves import plot_training_log
 
@@ -117,6 +126,21 @@ def run(args) -> int:
     return 0
 
 
+def _teacher(args) -> str | None:
+    """The rule controller --teacher-coef imitates (None without --teacher-coef)."""
+    if args.teacher is not None and args.init_controller not in (None, args.teacher):
+        raise UserError(f"--teacher {args.teacher} differs from --init-controller {args.init_controller}; "
+                        "the cloned controller is the teacher, so drop --teacher")
+    teacher = args.teacher or args.init_controller
+    if args.teacher_coef is None:
+        if args.teacher is not None or args.teacher_loss is not None:
+            raise UserError("--teacher and --teacher-loss apply to --teacher-coef; pass --teacher-coef too")
+        return None
+    if teacher is None:
+        raise UserError("--teacher-coef needs a teacher: --init-controller rules|boids or --teacher rules|boids")
+    return teacher
+
+
 def _starting_point(args, species: str, layout: str, layout_version: int):
     """Check --init-prior / --init-controller / --teacher-params before any work; returns the
     starting prior (or None), its weights' sha256 and the teacher's parameter overrides."""
@@ -126,8 +150,8 @@ def _starting_point(args, species: str, layout: str, layout_version: int):
         raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
     teacher_params = {}
     if args.teacher_params is not None:
-        if args.init_controller is None:
-            raise UserError("--teacher-params needs --init-controller rules|boids")
+        if args.init_controller is None and args.teacher is None:
+            raise UserError("--teacher-params needs --init-controller rules|boids (or --teacher)")
         try:
             teacher_params = json.loads(args.teacher_params)
         except json.JSONDecodeError as exc:
@@ -137,7 +161,7 @@ def _starting_point(args, species: str, layout: str, layout_version: int):
             raise UserError("--teacher-params must be a JSON object such as '{\"cohesion\": 2.0}'")
         from ..evaluation import rule_params
 
-        rule_params(args.init_controller, teacher_params)  # names an unknown field
+        rule_params(args.init_controller or args.teacher, teacher_params)  # names an unknown field
     if args.init_prior is None:
         return None, None, teacher_params
     from ..learn.prior import load_prior
@@ -160,6 +184,8 @@ def _ppo_overrides(args) -> dict:
         ppo["learning_rate"] = args.learning_rate
     if args.teacher_coef is not None:
         ppo["teacher_coef"] = args.teacher_coef
+    if args.teacher_loss is not None:
+        ppo["teacher_loss"] = args.teacher_loss
     if args.anneal_lr:
         per_update = PPOConfig(**ppo).num_steps * args.envs * args.fish
         ppo.update(anneal_lr=True, total_updates=-(-args.steps // per_update))

@@ -114,6 +114,11 @@ class PPOConfig:
     """Weight of a teacher-imitation loss ``mean |mu(s) - a_teacher(s)|^2`` on the rollout's own
     states (kickstarting, Schmitt et al. 2018): keeps the policy near a rule controller while PPO
     improves on it. Needs ``record_teacher`` every step; 0 turns it off."""
+    teacher_loss: str = "mse"
+    """"mse": on the raw mean, as behaviour cloning fits it; "executed": on the action the school
+    executes, i.e. no loss where the teacher's action is saturated at +-1 and the mean lies beyond
+    it on the same side (clipping makes them equal). The second suits a PPO-trained prior, whose
+    means often lie far outside [-1, 1]."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -129,6 +134,8 @@ class PPOConfig:
             problems.append("learning_rate must be >= 0")
         if self.teacher_coef < 0:
             problems.append("teacher_coef must be >= 0")
+        if self.teacher_loss not in ("mse", "executed"):
+            problems.append("teacher_loss must be 'mse' or 'executed'")
         if problems:
             raise ValueError("; ".join(problems))
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -161,6 +168,16 @@ def compute_gae(
         advantages[t] = next_adv
         next_value = values[t]
     return advantages, advantages + values
+
+
+def teacher_imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, kind: str = "mse") -> torch.Tensor:
+    """Mean squared difference between the policy's mean actions and a teacher's (see
+    PPOConfig.teacher_loss for ``kind``)."""
+    diff = mean - teacher
+    if kind == "executed":
+        agree = ((teacher >= 1.0) & (mean > 1.0)) | ((teacher <= -1.0) & (mean < -1.0))
+        diff = torch.where(agree, torch.zeros_like(diff), diff)
+    return diff.square().mean()
 
 
 def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
@@ -401,7 +418,8 @@ class PPO:
                 loss = cfg.vf_coef * v_loss if value_only else pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
                 teacher_loss = torch.zeros(())
                 if b_teacher is not None:
-                    teacher_loss = (self.model.actor(b_obs[mb]) - b_teacher[mb]).square().mean()
+                    teacher_loss = teacher_imitation_loss(self.model.actor(b_obs[mb]), b_teacher[mb],
+                                                          cfg.teacher_loss)
                     if not value_only:
                         loss = loss + cfg.teacher_coef * teacher_loss
 
@@ -614,4 +632,5 @@ def load_checkpoint(path: str | Path, ppo: PPO) -> dict:
 
 
 __all__ = ["PPOConfig", "PPO", "RolloutBuffer", "compute_gae", "explained_variance", "rollout",
+           "teacher_imitation_loss",
            "save_checkpoint", "load_checkpoint"]

@@ -70,6 +70,9 @@ class RunConfig:
     """Overrides of the cloned controller's parameters (GoalRuleParams or BoidsParams fields)."""
     clone_steps: int = 600
     """Environment steps of teacher data for --init-controller (x envs x fish samples)."""
+    teacher: str | None = None
+    """The rule controller ('rules' or 'boids', with teacher_params) that PPOConfig.teacher_coef
+    imitates: the cloned one, or any other while fine-tuning."""
 
 
 def _progress(done: int, total: int, started: float, extra: str) -> None:
@@ -104,12 +107,12 @@ class Trainer:
         self.term_names: list[str] = []
         self.teacher = None
         if cfg.teacher_coef > 0:
-            if run.init_controller is None:
-                raise UserError("a teacher-imitation loss (--teacher-coef) needs --init-controller rules|boids, "
-                                "the teacher it imitates")
+            if run.teacher is None:
+                raise UserError("a teacher-imitation loss (--teacher-coef) needs a teacher: "
+                                "--init-controller or --teacher rules|boids")
             from ..evaluation import controller_policy
 
-            self.teacher = controller_policy(run.init_controller, run.teacher_params)
+            self.teacher = controller_policy(run.teacher, run.teacher_params)
 
     # ------------------------------------------------------------------ run folder
     def _run_json(self) -> dict:
