@@ -84,6 +84,24 @@ def test_conv_decoder_reconstructs_every_pixel():
         MVAEConfig(decoder="conv", patch=6, height=60, width=60)
 
 
+def test_spatial_pool_keeps_where_the_tokens_are():
+    """pool="spatial": each patch position's mean over time, masked tokens left out, feeds z."""
+    model = tiny_model(pool="spatial")
+    _, gh, gw = model.config.grid
+    tokens = torch.randn(2, model.config.num_tokens, 5)
+    full = model._spatial_pool(tokens, None)
+    assert torch.allclose(full, tokens.reshape(2, -1, gh * gw, 5).mean(dim=1), atol=1e-6)
+    # only the first time step visible: each position gets exactly that token
+    idx = torch.arange(gh * gw).expand(2, -1)
+    assert torch.allclose(model._spatial_pool(tokens[:, : gh * gw], idx), tokens[:, : gh * gw])
+    clips = blob_clips(4)[0]
+    assert model.encode(clips).shape == (4, model.config.latent_dim)
+    model.train()
+    model.loss(clips)["total"].backward()
+    with pytest.raises(UserError, match="pool"):
+        MVAEConfig(pool="max")
+
+
 def test_patchify_roundtrip():
     model = tiny_model()
     x = torch.rand(2, 10, 32, 32)

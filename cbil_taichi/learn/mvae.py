@@ -124,6 +124,7 @@ class MVAEConfig:
     decoder_depth: int = 1
     decoder_heads: int = 2
     decoder: str = "transformer"  # "transformer" (token blocks) or "conv" (transposed 3-D convolutions)
+    pool: str = "mean"  # "mean" over tokens, or "spatial": mean over time per patch position, kept in place
     recon_loss: str = "bce"  # "bce" (default) or "mse" (the paper's formula)
     recon_reduction: str = "frame_sum"  # "frame_sum" (the paper's L_R) or "pixel_mean"
     pos_weight: float = 1.0  # BCE weight of foreground pixels (1 = plain BCE)
@@ -155,6 +156,8 @@ class MVAEConfig:
             problems.append(f"mlp_ratio must be > 0 (got {self.mlp_ratio!r})")
         if not (float(self.pos_weight) > 0 and math.isfinite(self.pos_weight)):
             problems.append(f"pos_weight must be > 0 (got {self.pos_weight!r})")
+        if self.pool not in ("mean", "spatial"):
+            problems.append(f"pool must be 'mean' or 'spatial' (got {self.pool!r})")
         if self.decoder not in ("transformer", "conv"):
             problems.append(f"decoder must be 'transformer' or 'conv' (got {self.decoder!r})")
         elif self.decoder == "conv" and (self.patch & (self.patch - 1) or self.decoder_dim < 2 ** (
@@ -316,7 +319,8 @@ class MaskedVideoAutoEncoder(nn.Module):
         self.register_buffer("pos_enc", sincos_3d(cfg.grid, d), persistent=False)
         self.blocks = nn.ModuleList(Block(d, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
         self.norm = nn.LayerNorm(d)
-        self.to_latent = nn.Linear(d, 2 * cfg.latent_dim)
+        gt, gh, gw = cfg.grid
+        self.to_latent = nn.Linear(d * (gh * gw if cfg.pool == "spatial" else 1), 2 * cfg.latent_dim)
         self.from_latent = nn.Linear(cfg.latent_dim, n * dd)
         self.register_buffer("pos_dec", sincos_3d(cfg.grid, dd), persistent=False)
         if cfg.decoder == "conv":
@@ -392,17 +396,33 @@ class MaskedVideoAutoEncoder(nn.Module):
         """Mean and log-variance [B, J]; ``mask`` [B, N] (True = dropped, same count per clip) or None."""
         self._check(clips)
         x = self.patch_embed(self.patchify(clips)) + self.pos_enc
+        b, n, d = x.shape
+        idx = None
         if mask is not None:
-            b, n, d = x.shape
             keep = n - int(mask[0].sum())
             # stable order of the visible tokens (positions are in the embeddings anyway)
             idx = (~mask).float().argsort(dim=1, descending=True, stable=True)[:, :keep]
             x = x.gather(1, idx[:, :, None].expand(-1, -1, d))
         for blk in self.blocks:
             x = blk(x)
-        stats = self.to_latent(self.norm(x).mean(dim=1))
+        x = self.norm(x)
+        if self.config.pool == "spatial":
+            stats = self.to_latent(self._spatial_pool(x, idx).flatten(1))
+        else:
+            stats = self.to_latent(x.mean(dim=1))
         mu, logvar = stats.chunk(2, dim=1)
         return mu, logvar.clamp(LOGVAR_MIN, LOGVAR_MAX)
+
+    def _spatial_pool(self, x: torch.Tensor, idx: torch.Tensor | None) -> torch.Tensor:
+        """Tokens [B, K, d] (at token indices ``idx`` [B, K], or all N in order) -> [B, gh * gw, d]:
+        the mean over time of the visible tokens at each patch position (0 where none is visible),
+        so z is read from a map that keeps where things are."""
+        _, gh, gw = self.config.grid
+        b, k, d = x.shape
+        where = (torch.arange(k, device=x.device).expand(b, k) if idx is None else idx) % (gh * gw)
+        sums = x.new_zeros(b, gh * gw, d).scatter_add_(1, where[:, :, None].expand(-1, -1, d), x)
+        counts = x.new_zeros(b, gh * gw).scatter_add_(1, where, x.new_ones(b, k))
+        return sums / counts.clamp(min=1.0)[:, :, None]
 
     def decode_logits(self, z: torch.Tensor) -> torch.Tensor:
         """Latents [B, J] -> pixel logits [B, T, H, W] (every pixel of every frame)."""
