@@ -190,7 +190,9 @@ def test_bfloat16_encoding_is_close_to_float32():
     half = model.encode(clips, precision="bfloat16")
     assert half.dtype == np.float32 and half.shape == exact.shape
     assert np.linalg.norm(half - exact) <= 0.05 * np.linalg.norm(exact)
-    np.testing.assert_array_equal(model.encode(clips[:3], precision="auto"), exact[:3])  # small: float32
+    # small batches stay float32 under "auto" (compared at the same batch size: matmul blocking
+    # depends on it, so 3 clips and 20 clips differ in the last bits even in float32)
+    np.testing.assert_array_equal(model.encode(clips[:3], precision="auto"), model.encode(clips[:3]))
     with pytest.raises(ValueError, match="precision"):
         model.encode(clips, precision="half")
 

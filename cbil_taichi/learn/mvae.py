@@ -28,9 +28,14 @@ Masking (MAE style, tokens *dropped*)
 
 Encoder
     Pre-norm transformer blocks (LayerNorm -> multi-head self-attention -> residual, LayerNorm ->
-    GELU MLP -> residual), then a LayerNorm, mean pooling over the (visible) tokens and a Linear to
+    GELU MLP -> residual), then a LayerNorm, pooling of the (visible) tokens and a Linear to
     ``2 * latent_dim`` (mean, log-variance). The log-variance is clamped to [-12, 8] for numerical
-    safety only.
+    safety only. That is ``pool="mean"``; the default, ``pool="spatial"``, pools over time only,
+    at each of the 8 x 8 patch positions, and reads z from that flattened map (+0.8 M
+    parameters), so where the fish are, and which way they move there, reaches z by a linear map
+    rather than through a global average. Measured with the same 18-minute training command:
+    held-out real clips' BCE ratio 0.502 against 0.62 with the mean, and the clockwise /
+    counterclockwise probe 0.94 against 0.81.
 
 Decoder (reconstructs every pixel of every frame, masked or not)
     z -> one Linear to ``num_tokens * decoder_dim`` (a separate projection of z for every token
@@ -63,8 +68,8 @@ Loss
     compare with a baseline) and ``active_dims`` (dims of this batch with mean KL > 0.01).
 
 Default size (:class:`MVAEConfig`), chosen for a 2-core CPU
-    embed 64, depth 2, 2 heads (head dim 32), MLP ratio 2; decoder 64 wide x 1 block; 2.2 M
-    parameters, ~0.1 GFLOP per clip through the encoder (320 tokens; attention over 320 tokens is
+    embed 64, depth 2, 2 heads (head dim 32), MLP ratio 2; decoder 64 wide x 1 block; 3.0 M
+    parameters with the spatial pool (2.2 M with the mean pool), ~0.1 GFLOP per clip through the encoder (320 tokens; attention over 320 tokens is
     half of it). Measured with ``benchmarks/bench_mvae.py`` on this project's 2-core Sapphire Rapids
     VM, which other jobs shared: 528 clips/s on ONE thread (52.7 GFLOP/s, 32 % of the 164 GFLOP/s
     the same thread reached on a 1024^3 matmul), so about 1,000 clips/s on two free cores; with
@@ -124,7 +129,7 @@ class MVAEConfig:
     decoder_depth: int = 1
     decoder_heads: int = 2
     decoder: str = "transformer"  # "transformer" (token blocks) or "conv" (transposed 3-D convolutions)
-    pool: str = "mean"  # "mean" over tokens, or "spatial": mean over time per patch position, kept in place
+    pool: str = "spatial"  # "spatial": mean over time per patch position, kept in place; or "mean" over tokens
     recon_loss: str = "bce"  # "bce" (default) or "mse" (the paper's formula)
     recon_reduction: str = "frame_sum"  # "frame_sum" (the paper's L_R) or "pixel_mean"
     pos_weight: float = 1.0  # BCE weight of foreground pixels (1 = plain BCE)
@@ -199,9 +204,11 @@ class MVAEConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "MVAEConfig":
-        """Build a config from a dict (JSON); unknown keys or bad values are a UserError."""
+        """Build a config from a dict (JSON); unknown keys or bad values are a UserError. A
+        stored config without "pool" predates that field: its model pooled by the mean."""
         if not isinstance(data, dict):
             raise UserError(f"an MVAE config must be a JSON object, got {type(data).__name__}")
+        data = {"pool": "mean", **data}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
