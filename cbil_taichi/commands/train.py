@@ -38,7 +38,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--clone-steps", type=positive_int, default=600,
                         help="with --init-controller: environment steps of teacher data (default 600)")
     parser.add_argument("--teacher-params", default=None, metavar="JSON",
-                        help="with --init-controller: override its parameters, e.g. '{\"cohesion\": 2.0}'")
+                        help="with --init-controller or --teacher: override the rule controller's parameters, "
+                             "e.g. '{\"cohesion\": 2.0}'")
     parser.add_argument("--teacher-coef", type=positive_float, default=None,
                         help="keep imitating a rule controller during PPO with this weight on the visited "
                              "states (kickstarting; e.g. 1.0), so PPO improves on it rather than trading the "
