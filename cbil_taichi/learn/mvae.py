@@ -326,7 +326,7 @@ class MaskedVideoAutoEncoder(nn.Module):
         self.register_buffer("pos_enc", sincos_3d(cfg.grid, d), persistent=False)
         self.blocks = nn.ModuleList(Block(d, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
         self.norm = nn.LayerNorm(d)
-        gt, gh, gw = cfg.grid
+        _, gh, gw = cfg.grid
         self.to_latent = nn.Linear(d * (gh * gw if cfg.pool == "spatial" else 1), 2 * cfg.latent_dim)
         self.from_latent = nn.Linear(cfg.latent_dim, n * dd)
         self.register_buffer("pos_dec", sincos_3d(cfg.grid, dd), persistent=False)
