@@ -164,6 +164,34 @@ def test_fine_tuning_starts_from_the_prior_and_checks_its_task(tiny_run, tmp_pat
     assert float(log[0]["approx_kl"]) == 0.0  # the first updates train the critic alone
 
 
+def test_action_std_resets_the_exploration_noise_of_a_fine_tuned_prior(tiny_run, tmp_path, capsys):
+    """--action-std: the actor's mean stays the prior's, only its std changes (and is recorded)."""
+    import torch
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.learn.prior import load_prior
+    from cbil_taichi.learn.trainer import RunConfig, Trainer
+
+    prior = load_prior(tiny_run / "prior.npz")
+    run = RunConfig(task="circling", species="tuna", envs=2, fish=8, init_prior=str(tiny_run / "prior.npz"),
+                    init_prior_sha256=prior.metadata["npz_sha256"], action_std=0.2)
+    trainer = Trainer(run, tmp_path / "ft", load_species("tuna"))
+    trainer.start(resume=False)
+    np.testing.assert_allclose(trainer.ppo.model.log_std.detach().exp().numpy(), 0.2, rtol=1e-6)
+    assert not np.allclose(prior.log_std, np.log(0.2))
+    obs = np.random.default_rng(0).normal(size=(16, prior.obs_dim)).astype(np.float32)
+    np.testing.assert_allclose(trainer.ppo.act_deterministic(torch.from_numpy(obs)).numpy(), prior.act(obs),
+                               atol=1e-5)
+
+    out = tmp_path / "ft_cli"
+    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048", "--init-prior",
+                 str(tiny_run / "prior.npz"), "--action-std", "0.3", *TINY]) == 0
+    assert json.loads((out / "prior.json").read_text())["initial_action_std"] == 0.3
+    assert json.loads((out / "run.json").read_text())["run"]["action_std"] == 0.3
+    assert main(["train", "--task", "circling", "--out", str(tmp_path / "bad"), "--action-std", "0", *TINY]) == 2
+    assert "--action-std" in capsys.readouterr().err
+
+
 def test_feeding_trains_with_more_food_and_evaluates_with_the_default(tmp_path):
     out = tmp_path / "feed"
     assert main(["train", "--task", "feeding", "--food", "32", "--feed-reach", "1.5", "--out", str(out),

@@ -40,6 +40,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--teacher-params", default=None, metavar="JSON",
                         help="with --init-controller or --teacher: override the rule controller's parameters, "
                              "e.g. '{\"cohesion\": 2.0}'")
+    parser.add_argument("--action-std", type=positive_float, default=None,
+                        help="start the policy's exploration std here (default: 0.37 from scratch, 0.22 after "
+                             "--init-controller, the prior's own with --init-prior); e.g. 0.2 to fine-tune a "
+                             "prior whose std grew large, so PPO tunes the deterministic actions it runs with")
     parser.add_argument("--teacher-coef", type=positive_float, default=None,
                         help="keep imitating a rule controller during PPO with this weight on the visited "
                              "states (kickstarting; e.g. 1.0), so PPO improves on it rather than trading the "
@@ -86,7 +90,8 @@ def run(args) -> int:
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
                     train_task=train_task, init_controller=args.init_controller,
-                    teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher)
+                    teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher,
+                    action_std=args.action_std)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
@@ -101,6 +106,8 @@ def run(args) -> int:
             "direction": args.direction if args.task == "circling" else None,
             "training_seconds": round(trainer.elapsed, 1), "envs": args.envs, "fish": args.fish,
             "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": train_task}
+    if args.action_std is not None:
+        meta["initial_action_std"] = args.action_std
     if args.init_prior is not None:
         meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
                                    ("training_command", "steps", "training_seconds", "npz_sha256",

@@ -30,7 +30,13 @@ class GoalRuleParams:
     wall_turn: float = 0.0
     """Also turn along the side walls in one sense (+ clockwise, - counterclockwise, as the circling
     task's directions), this many times the inward push: every fish meeting a wall then turns the
-    same way, so a school stays aligned where a straight push would split it. 0: the push alone."""
+    same way, so a school stays aligned where a straight push would split it. 0: the push alone.
+    On the circling task the sense is relative to each environment's commanded direction (+ with
+    it, - against it), so one setting serves both directions."""
+    wall_brake: float = 0.0
+    """Slow down while heading into a wall: the target speed moves this fraction of the way to
+    min_speed per unit of the inward push met head-on (a slower fish turns on a tighter circle).
+    0: keep the task's speed."""
     depth: float = 0.3
     """Pull towards the preferred depth."""
     inertia: float = 1.0
@@ -68,13 +74,19 @@ class GoalRuleController(Controller):
             desired += self.params.walls * push
             if ti.static(self.params.wall_turn != 0.0):
                 # the inward push turned 90 degrees about +y: the circling task's clockwise tangent
-                desired += self.params.walls * self.params.wall_turn * ti.Vector([push[2], 0.0, -push[0]])
+                sense = self.params.wall_turn
+                if ti.static(self.tasks.task_id == 0):
+                    sense *= self.tasks.direction_sign[i // school.agents_per_env]
+                desired += self.params.walls * sense * ti.Vector([push[2], 0.0, -push[0]])
             desired[1] += self.params.depth * depth_pull(pi[1], target_y)
             speed = cruise
             if ti.static(self.tasks.task_id == 0):
                 speed = self.tasks.target_speed[i // school.agents_per_env]
             if ti.static(self.tasks.task_id == 4):
                 speed = school.max_speed
+            if ti.static(self.params.wall_brake != 0.0):
+                head_on = ti.max(-push.dot(school.fwd[i]), 0.0)
+                speed -= ti.min(self.params.wall_brake * head_on, 1.0) * (speed - school.min_speed)
             a = steer_towards(school.yaw[i], school.pitch[i], school.speed[i], desired, speed,
                               school.max_yaw, school.max_pitch, school.max_dv, school.pitch_limit)
             for c in ti.static(range(3)):

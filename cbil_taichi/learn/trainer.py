@@ -11,6 +11,7 @@ A run folder holds::
 import csv
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -73,6 +74,11 @@ class RunConfig:
     teacher: str | None = None
     """The rule controller ('rules' or 'boids', with teacher_params) that PPOConfig.teacher_coef
     imitates: the cloned one, or any other while fine-tuning."""
+    action_std: float | None = None
+    """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
+    TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
+    [-1, 1]; its mean is then tuned for noisy, mostly saturated actions, not for the deterministic
+    ones it is evaluated and run with, and fine-tuning with a small std fixes that."""
 
 
 def _progress(done: int, total: int, started: float, extra: str) -> None:
@@ -153,6 +159,9 @@ class Trainer:
                                           self.run.seed, self.run.teacher_params)
                 with atomic_path(self.out / "clone.json") as tmp:
                     tmp.write_text(json.dumps(report, indent=1))
+            if self.run.action_std is not None:
+                with torch.no_grad():
+                    self.ppo.model.log_std.fill_(math.log(self.run.action_std))
             with atomic_path(meta_path) as tmp:
                 tmp.write_text(json.dumps(self._run_json(), indent=1))
 
