@@ -68,9 +68,13 @@ Loss
     compare with a baseline) and ``active_dims`` (dims of this batch with mean KL > 0.01).
 
 Default size (:class:`MVAEConfig`), chosen for a 2-core CPU
-    embed 64, depth 2, 2 heads (head dim 32), MLP ratio 2; decoder 64 wide x 1 block; 3.0 M
-    parameters with the spatial pool (2.2 M with the mean pool), ~0.1 GFLOP per clip through the encoder (320 tokens; attention over 320 tokens is
-    half of it). Measured with ``benchmarks/bench_mvae.py`` on this project's 2-core Sapphire Rapids
+    embed 64, depth 2, 2 heads (head dim 32), MLP ratio 2; decoder 64 wide x 2 blocks; 3.0 M
+    parameters with the spatial pool (2.2 M with the mean pool), ~0.1 GFLOP per clip through the
+    encoder (320 tokens; attention over 320 tokens is half of it). The second decoder block costs
+    training steps (1,507 instead of 2,120 in the same 18 minutes) but draws the small fish of the
+    recordings better: held-out real-clip BCE ratio 0.494 against 0.503 with one block, and the
+    clockwise / counterclockwise probe 0.97 against 0.95 (README, "From video to implicit
+    states"). Encoding does not run the decoder. Measured with ``benchmarks/bench_mvae.py`` on this project's 2-core Sapphire Rapids
     VM, which other jobs shared: 528 clips/s on ONE thread (52.7 GFLOP/s, 32 % of the 164 GFLOP/s
     the same thread reached on a 1024^3 matmul), so about 1,000 clips/s on two free cores; with
     the cores shared, two OpenMP threads were slower than one. The size suggested in the brief
@@ -126,7 +130,7 @@ class MVAEConfig:
     mask_ratio: float = 0.5
     beta: float = 0.5
     decoder_dim: int = 64
-    decoder_depth: int = 1
+    decoder_depth: int = 2
     decoder_heads: int = 2
     decoder: str = "transformer"  # "transformer" (token blocks) or "conv" (transposed 3-D convolutions)
     pool: str = "spatial"  # "spatial": mean over time per patch position, kept in place; or "mean" over tokens
