@@ -33,8 +33,9 @@ Encoder
     safety only. That is ``pool="mean"``; the default, ``pool="spatial"``, pools over time only,
     at each of the 8 x 8 patch positions, and reads z from that flattened map (+0.8 M
     parameters), so where the fish are, and which way they move there, reaches z by a linear map
-    rather than through a global average. Measured with the same 18-minute training command:
-    held-out real clips' BCE ratio 0.502 against 0.62 with the mean, and the clockwise /
+    rather than through a global average. Measured with the same 18-minute training command (one
+    decoder block, windows every 5 frames): held-out real clips' BCE ratio 0.502 against 0.62 with
+    the mean, and the clockwise /
     counterclockwise probe 0.94 against 0.81.
 
 Decoder (reconstructs every pixel of every frame, masked or not)
