@@ -40,6 +40,8 @@ non_negative_int = number_type(int, 0, what="a whole number >= 0")
 positive_float = number_type(float, 0.0, float("inf"), low_open=True, high_open=True,
                              what="a positive finite number")
 """argparse type: a finite number > 0."""
+non_negative_float = number_type(float, 0.0, float("inf"), high_open=True, what="a finite number >= 0")
+"""argparse type: a finite number >= 0."""
 
 
 def prepare_output(out: str, extensions: Sequence[str]) -> "Path":

@@ -60,3 +60,22 @@ def test_wall_brake_slows_a_fish_headed_into_a_wall_only(env):
     # cruise speed is 1.08 m/s: without the brake the fish at 0.95 m/s speeds up, with it it slows
     assert speed_action(env, 3.0, 0.0) < 0.0 < speed_action(env, 0.0, 0.0)
     assert speed_action(env, 3.0, math.pi) == pytest.approx(speed_action(env, 0.0, math.pi), abs=1e-6)
+
+
+def actions_at(env, params, x, yaw):
+    """Actions of one fish at (x, -4.5, 0), heading at ``yaw`` (0: +x, at the nearest wall)."""
+    env.school.set_state(np.array([[x, -4.5, 0.0]]), yaw=np.array([yaw]), pitch=np.zeros(1),
+                         speeds=np.full(1, 1.2))
+    ctrl = GoalRuleController(env.tasks, params)
+    ctrl.bind(env.school)
+    return np.array(ctrl.act(env.school))[0]
+
+
+def test_wall_ahead_turns_a_fish_before_the_wall_is_near(env):
+    x = CageConfig().width / 2 - 2.0  # beyond wall_look (1.5 m): the plain push is still 0
+    here, ahead = GoalRuleParams(), GoalRuleParams(wall_ahead_s=1.0)
+    oblique = math.pi / 4  # heading 45 degrees into the +x wall
+    turn_here, turn_ahead = actions_at(env, here, x, oblique)[1], actions_at(env, ahead, x, oblique)[1]
+    assert turn_ahead > turn_here + 0.1  # turns further away from the wall (towards +z heading)
+    # heading away from the wall, what lies ahead does not matter
+    np.testing.assert_allclose(actions_at(env, ahead, x, math.pi), actions_at(env, here, x, math.pi), atol=1e-6)

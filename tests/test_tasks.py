@@ -154,3 +154,15 @@ def test_neighbour_observations_do_not_change_when_the_school_is_moved_and_turne
     after = _observe(env, pos @ rot.T + shift, yaw + a)
     block = slice(SELF_FEATURES, SELF_FEATURES + NEIGHBOUR_FEATURES * TUNA.num_neighbours + 3)
     np.testing.assert_allclose(after[:, block], before[:, block], atol=2e-4)
+
+
+@pytest.mark.parametrize("bio_weight", [0.0, 0.3])
+def test_bio_weight_replaces_w_b_in_the_training_reward(bio_weight):
+    env = SchoolEnv(TUNA, CageConfig(), TaskConfig(name="circling"), num_envs=1, agents_per_env=3,
+                    bio_weight=bio_weight)
+    env.reset(0)
+    obs, r, *_ = env.step(torch.zeros(3, 3))
+    bio, task = env.bio_terms.numpy().mean(axis=1), env.task_reward.numpy()
+    np.testing.assert_allclose(r.numpy(), (bio_weight * bio + 0.5 * task) / (bio_weight + 0.5), atol=1e-5)
+    with pytest.raises(ValueError, match="bio_weight"):
+        SchoolEnv(TUNA, CageConfig(), TaskConfig(name="circling"), num_envs=1, agents_per_env=3, bio_weight=-1.0)

@@ -70,6 +70,9 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "cohesion", "--init-controller", "boids", "--teacher", "rules", "--teacher-coef", "1"],
      "drop --teacher"),
     (["--task", "cohesion", "--init-controller", "rules", "--teacher-coef", "-1"], "--teacher-coef"),
+    (["--task", "circling", "--bio-weight", "-0.1"], "--bio-weight"),
+    (["--task", "circling", "--bio-weight", "nan"], "--bio-weight"),
+    (["--task", "circling", "--action-std", "0"], "--action-std"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
     assert main(["train", "--out", str(tmp_path / "r"), *args]) == 2
@@ -164,7 +167,7 @@ def test_fine_tuning_starts_from_the_prior_and_checks_its_task(tiny_run, tmp_pat
     assert float(log[0]["approx_kl"]) == 0.0  # the first updates train the critic alone
 
 
-def test_action_std_resets_the_exploration_noise_of_a_fine_tuned_prior(tiny_run, tmp_path, capsys):
+def test_action_std_resets_the_exploration_noise_of_a_fine_tuned_prior(tiny_run, tmp_path):
     """--action-std: the actor's mean stays the prior's, only its std changes (and is recorded)."""
     import torch
 
@@ -185,11 +188,11 @@ def test_action_std_resets_the_exploration_noise_of_a_fine_tuned_prior(tiny_run,
 
     out = tmp_path / "ft_cli"
     assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048", "--init-prior",
-                 str(tiny_run / "prior.npz"), "--action-std", "0.3", *TINY]) == 0
-    assert json.loads((out / "prior.json").read_text())["initial_action_std"] == 0.3
-    assert json.loads((out / "run.json").read_text())["run"]["action_std"] == 0.3
-    assert main(["train", "--task", "circling", "--out", str(tmp_path / "bad"), "--action-std", "0", *TINY]) == 2
-    assert "--action-std" in capsys.readouterr().err
+                 str(tiny_run / "prior.npz"), "--action-std", "0.3", "--bio-weight", "0.05", *TINY]) == 0
+    meta = json.loads((out / "prior.json").read_text())
+    assert meta["initial_action_std"] == 0.3 and meta["bio_weight"] == 0.05
+    saved = json.loads((out / "run.json").read_text())["run"]
+    assert saved["action_std"] == 0.3 and saved["bio_weight"] == 0.05
 
 
 def test_feeding_trains_with_more_food_and_evaluates_with_the_default(tmp_path):

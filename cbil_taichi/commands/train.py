@@ -3,7 +3,7 @@
 import shlex
 from pathlib import Path
 
-from ..cli_support import non_negative_int, positive_float, positive_int
+from ..cli_support import non_negative_float, non_negative_int, positive_float, positive_int
 from ..config import TASKS, load_species
 from ..errors import UserError
 
@@ -44,6 +44,9 @@ def add_arguments(parser) -> None:
                         help="start the policy's exploration std here (default: 0.37 from scratch, 0.22 after "
                              "--init-controller, the prior's own with --init-prior); e.g. 0.2 to fine-tune a "
                              "prior whose std grew large, so PPO tunes the deterministic actions it runs with")
+    parser.add_argument("--bio-weight", type=non_negative_float, default=0.1,
+                        help="W_B, the weight of the bio-inspired reward beside W_H = 0.5 for the task "
+                             "(default 0.1, the paper's); collisions end an episode whatever it is")
     parser.add_argument("--teacher-coef", type=positive_float, default=None,
                         help="keep imitating a rule controller during PPO with this weight on the visited "
                              "states (kickstarting; e.g. 1.0), so PPO improves on it rather than trading the "
@@ -91,7 +94,7 @@ def run(args) -> int:
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
                     train_task=train_task, init_controller=args.init_controller,
                     teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher,
-                    action_std=args.action_std)
+                    action_std=args.action_std, bio_weight=args.bio_weight)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
@@ -108,6 +111,8 @@ def run(args) -> int:
             "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": train_task}
     if args.action_std is not None:
         meta["initial_action_std"] = args.action_std
+    if args.bio_weight != 0.1:
+        meta["bio_weight"] = args.bio_weight
     if args.init_prior is not None:
         meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
                                    ("training_command", "steps", "training_seconds", "npz_sha256",

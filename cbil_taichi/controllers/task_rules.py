@@ -33,6 +33,10 @@ class GoalRuleParams:
     same way, so a school stays aligned where a straight push would split it. 0: the push alone.
     On the circling task the sense is relative to each environment's commanded direction (+ with
     it, - against it), so one setting serves both directions."""
+    wall_ahead_s: float = 0.0
+    """Feel the walls where the fish will be this many seconds ahead on its current heading, as well
+    as where it is (Reynolds' containment), weighted by how squarely it heads into them: it starts
+    turning before a wall is near, while a fish swimming along a wall is left alone. 0: here only."""
     wall_brake: float = 0.0
     """Slow down while heading into a wall: the target speed moves this fraction of the way to
     min_speed per unit of the inward push met head-on (a slower fish turns on a tighter circle).
@@ -71,6 +75,10 @@ class GoalRuleController(Controller):
             sep, _, _, _ = neighbour_rules(school, i, sep_r)
             desired += self.params.separation * sep
             push = school.cage.avoidance(pi, self.params.wall_look)
+            if ti.static(self.params.wall_ahead_s != 0.0):
+                ahead = pi + self.params.wall_ahead_s * school.speed[i] * school.fwd[i]
+                felt = school.cage.avoidance(ahead, self.params.wall_look)
+                push += felt * ti.max(-felt.normalized(1e-6).dot(school.fwd[i]), 0.0)
             desired += self.params.walls * push
             if ti.static(self.params.wall_turn != 0.0):
                 # the inward push turned 90 degrees about +y: the circling task's clockwise tangent

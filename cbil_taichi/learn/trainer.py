@@ -74,6 +74,8 @@ class RunConfig:
     teacher: str | None = None
     """The rule controller ('rules' or 'boids', with teacher_params) that PPOConfig.teacher_coef
     imitates: the cloned one, or any other while fine-tuning."""
+    bio_weight: float = 0.1
+    """W_B of the training reward (the paper's 0.1; W_H stays 0.5). Evaluation scores r^H alone."""
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
@@ -104,7 +106,7 @@ class Trainer:
         self.task = dataclasses.replace(self.eval_task, **run.train_task).validate()
         self.env = SchoolEnv(species, cage, self.task, num_envs=run.envs, agents_per_env=run.fish,
                              episode_seconds=run.episode_seconds, seed=run.seed,
-                             heading_spread_deg=run.heading_spread_deg)
+                             heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight)
         cfg = PPOConfig(**run.ppo)
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
         self.log_path = self.out / "log.csv"

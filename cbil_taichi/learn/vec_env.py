@@ -22,6 +22,8 @@ that resets spread over time.
 Reward (paper, eq. total): r = W_S r^S + W_B r^B + W_H r^H with (0.4, 0.1, 0.5); while no style
 reward exists W_S = 0 and the rest are renormalised, r = (0.1 r^B + 0.5 r^H) / 0.6. A style reward
 plugs in through ``style_reward`` (a callable returning [M] in [0, 1]) and brings W_S back.
+``bio_weight`` replaces W_B = 0.1 for training experiments (`cbil train --bio-weight`); a collision
+still ends the agent's episode whatever the weight.
 """
 
 import numpy as np
@@ -49,8 +51,11 @@ class SchoolEnv:
     def __init__(self, species: SpeciesConfig, cage: CageConfig, task: TaskConfig, num_envs: int = 16,
                  agents_per_env: int = 50, episode_seconds: float = 20.0, seed: int = 0,
                  bio: BioRewardConfig = BioRewardConfig(), style_reward=None, stagger: bool = True,
-                 heading_spread_deg: float = HEADING_SPREAD_DEG):
+                 heading_spread_deg: float = HEADING_SPREAD_DEG, bio_weight: float = W_BIO):
         task = task.validate()
+        if not bio_weight >= 0.0:
+            raise ValueError(f"bio_weight must be >= 0, got {bio_weight}")
+        self.bio_weight = float(bio_weight)
         sim = SimConfig(num_agents=agents_per_env, num_envs=num_envs, mode="training", seed=seed)
         self.school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
         self.task = task
@@ -91,7 +96,7 @@ class SchoolEnv:
         self._evaluate(self.obs, self.rewards, self.task_reward, self.bio_terms, self.collided)
         if self.style_reward is not None:
             style = self.style_reward(self)
-            self.rewards.mul_((W_BIO + W_TASK)).add_(W_STYLE * style)
+            self.rewards.mul_((self.bio_weight + W_TASK)).add_(W_STYLE * style)
         terminated = self.collided.bool()
         self.env_steps += 1
         ended = self.env_steps >= self.episode_steps
@@ -137,7 +142,7 @@ class SchoolEnv:
                 r_bio += terms[k]
             r_bio /= NUM_BIO_TERMS
             task_r[i] = r_task
-            rewards[i] = (W_BIO * r_bio + W_TASK * r_task) / (W_BIO + W_TASK)
+            rewards[i] = (self.bio_weight * r_bio + W_TASK * r_task) / (self.bio_weight + W_TASK)
             collided[i] = self.school.collided[i]
 
     @ti.kernel
