@@ -79,8 +79,9 @@ class RunConfig:
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
-    [-1, 1]; its mean is then tuned for noisy, mostly saturated actions, not for the deterministic
-    ones it is evaluated and run with, and fine-tuning with a small std fixes that."""
+    [-1, 1]; its mean is then tuned for noisy, mostly saturated actions rather than for the
+    deterministic ones it runs with. A small std lets PPO tune those (measured on the circling
+    prior: no gain in task return; README)."""
 
 
 def _progress(done: int, total: int, started: float, extra: str) -> None:
