@@ -30,9 +30,7 @@ def encoder_flops(cfg: MVAEConfig, tokens: int | None = None) -> float:
     d = cfg.embed_dim
     hidden = int(round(d * cfg.mlp_ratio))
     per_block = n * (3 * d * d + d * d + 2 * d * hidden) + 2 * n * n * d  # linears + QK^T + AV
-    _, gh, gw = cfg.grid
-    head_in = d * (gh * gw if cfg.pool == "spatial" else 1)
-    return 2.0 * (n * cfg.patch_dim * d + cfg.depth * per_block + head_in * 2 * cfg.latent_dim)
+    return 2.0 * (n * cfg.patch_dim * d + cfg.depth * per_block + cfg.pooled_dim * 2 * cfg.latent_dim)
 
 
 def rate(fn, seconds: float, min_reps: int = 3) -> float:

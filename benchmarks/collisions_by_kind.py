@@ -14,10 +14,9 @@ import json
 import numpy as np
 import torch
 
-from cbil_taichi.config import CageConfig, TaskConfig, load_species
-from cbil_taichi.evaluation import EVAL_FISH, EVAL_SECONDS, controller_policy, prior_policy
+from cbil_taichi.config import TaskConfig, load_species
+from cbil_taichi.evaluation import EVAL_FISH, EVAL_SECONDS, controller_policy, evaluation_env, prior_policy
 from cbil_taichi.learn.prior import load_prior
-from cbil_taichi.learn.vec_env import SchoolEnv
 from cbil_taichi.runtime import init_taichi
 from cbil_taichi.sim.school import WALL_MARGIN_BL
 
@@ -42,8 +41,7 @@ def what_was_hit(school, agents) -> list[str]:
 
 def count(policy, task, species, episodes, seed) -> np.ndarray:
     """Collisions [len(WINDOWS_S) - 1, len(KINDS)] over all episodes."""
-    env = SchoolEnv(species, CageConfig(), task, num_envs=episodes, agents_per_env=EVAL_FISH,
-                    episode_seconds=EVAL_SECONDS + 1.0, seed=seed, stagger=False)
+    env = evaluation_env(task, species, episodes, seed)
     table = np.zeros((len(WINDOWS_S) - 1, len(KINDS)), np.int64)
     respawn, clock = env.school.respawn, {"t": 0.0}
 

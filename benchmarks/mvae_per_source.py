@@ -31,7 +31,7 @@ def main() -> None:
     source = clips.source.astype(str)
     real = ~np.char.startswith(source, "sim:")
     baseline = pixel_baseline(clips.clips[train[real[train]]])
-    print(f"| source | held-out clips | BCE | baseline BCE | ratio |\n|---|---:|---:|---:|---:|")
+    print("| source | held-out clips | BCE | baseline BCE | ratio |\n|---|---:|---:|---:|---:|")
     for name in sorted(set(source[real])):
         idx = test[source[test] == name]
         if len(idx):

@@ -12,17 +12,15 @@ import argparse
 import numpy as np
 import torch
 
-from cbil_taichi.config import CageConfig, TaskConfig, load_species
-from cbil_taichi.evaluation import EVAL_FISH, EVAL_SECONDS, controller_policy, prior_policy
+from cbil_taichi.config import TaskConfig, load_species
+from cbil_taichi.evaluation import EVAL_SECONDS, controller_policy, evaluation_env, prior_policy
 from cbil_taichi.learn.prior import load_prior
-from cbil_taichi.learn.vec_env import SchoolEnv
 from cbil_taichi.runtime import init_taichi
 from eval_priors import PRIORS
 
 
 def curve(policy, task, species, episodes, seed, tenths=10):
-    env = SchoolEnv(species, CageConfig(), task, num_envs=episodes, agents_per_env=EVAL_FISH,
-                    episode_seconds=EVAL_SECONDS + 1.0, seed=seed, stagger=False)
+    env = evaluation_env(task, species, episodes, seed)
     obs = env.reset(seed)
     steps = int(round(EVAL_SECONDS / env.school.dt))
     rewards = []

@@ -21,11 +21,18 @@ EVAL_SECONDS = 20.0
 EVAL_FISH = 50
 
 
+def evaluation_env(task: TaskConfig, species: SpeciesConfig, episodes: int = 10, seed: int = 0,
+                   fish: int = EVAL_FISH, seconds: float = EVAL_SECONDS, cage: CageConfig = CageConfig()) -> SchoolEnv:
+    """The environment :func:`evaluate` runs: one episode per environment, all started together and
+    none reset within ``seconds``."""
+    return SchoolEnv(species, cage, task, num_envs=episodes, agents_per_env=fish, episode_seconds=seconds + 1.0,
+                     seed=seed, stagger=False)
+
+
 def evaluate(policy, task: TaskConfig, species: SpeciesConfig, episodes: int = 10, seed: int = 0,
              fish: int = EVAL_FISH, seconds: float = EVAL_SECONDS, cage: CageConfig = CageConfig()) -> dict:
     """Evaluate ``policy(env, obs) -> actions [M, 3]``; see the module docstring."""
-    env = SchoolEnv(species, cage, task, num_envs=episodes, agents_per_env=fish, episode_seconds=seconds + 1.0,
-                    seed=seed, stagger=False)
+    env = evaluation_env(task, species, episodes, seed, fish, seconds, cage)
     obs = env.reset(seed)
     steps = int(round(seconds / env.school.dt))
     task_sum = torch.zeros(episodes)

@@ -44,6 +44,19 @@ def test_resume_continues_without_duplicate_rows(tiny_run, tmp_path):
     assert json.loads((run / "prior.json").read_text())["steps"] == 4096
 
 
+def test_resume_accepts_a_run_started_before_newer_run_fields(tiny_run, tmp_path):
+    """A run.json without fields added later (they had their defaults then) still resumes."""
+    import shutil
+
+    run = tmp_path / "old"
+    shutil.copytree(tiny_run, run)
+    saved = json.loads((run / "run.json").read_text())
+    for key in ("bio_weight", "action_std"):
+        del saved["run"][key]
+    (run / "run.json").write_text(json.dumps(saved))
+    assert main(["train", "--task", "circling", "--out", str(run), "--steps", "4096", "--resume", *TINY]) == 0
+
+
 def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     for args in (["--prior", str(tiny_run / "prior.npz")], ["--controller", "rules", "--task", "circling"],
                  ["--controller", "boids", "--task", "alignment"]):

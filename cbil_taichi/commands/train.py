@@ -111,8 +111,7 @@ def run(args) -> int:
             "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": train_task}
     if args.action_std is not None:
         meta["initial_action_std"] = args.action_std
-    if args.bio_weight != 0.1:
-        meta["bio_weight"] = args.bio_weight
+    meta["bio_weight"] = args.bio_weight
     if args.init_prior is not None:
         meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
                                    ("training_command", "steps", "training_seconds", "npz_sha256",

@@ -35,8 +35,7 @@ Encoder
     parameters), so where the fish are, and which way they move there, reaches z by a linear map
     rather than through a global average. Measured with the same 18-minute training command (one
     decoder block, windows every 5 frames): held-out real clips' BCE ratio 0.502 against 0.62 with
-    the mean, and the clockwise /
-    counterclockwise probe 0.94 against 0.81.
+    the mean, and the clockwise / counterclockwise probe 0.94 against 0.81.
 
 Decoder (reconstructs every pixel of every frame, masked or not)
     z -> one Linear to ``num_tokens * decoder_dim`` (a separate projection of z for every token
@@ -75,8 +74,8 @@ Default size (:class:`MVAEConfig`), chosen for a 2-core CPU
     training steps (1,507 instead of 2,120 in the same 18 minutes) but draws the small fish of the
     recordings better: held-out real-clip BCE ratio 0.494 against 0.503 with one block, and the
     clockwise / counterclockwise probe 0.97 against 0.95 (README, "From video to implicit
-    states"). Encoding does not run the decoder. Measured with ``benchmarks/bench_mvae.py`` on this project's 2-core Sapphire Rapids
-    VM, which other jobs shared: 528 clips/s on ONE thread (52.7 GFLOP/s, 32 % of the 164 GFLOP/s
+    states"). Encoding does not run the decoder. Measured with ``benchmarks/bench_mvae.py`` on this
+    project's 2-core Sapphire Rapids VM, which other jobs shared (the mean-pool model of then): 528 clips/s on ONE thread (52.7 GFLOP/s, 32 % of the 164 GFLOP/s
     the same thread reached on a 1024^3 matmul), so about 1,000 clips/s on two free cores; with
     the cores shared, two OpenMP threads were slower than one. The size suggested in the brief
     (embed 128, depth 4, 4 heads) costs ~0.7 GFLOP per clip: ~100 clips/s on 2 cores, ten times
@@ -194,6 +193,12 @@ class MVAEConfig:
     @property
     def patch_dim(self) -> int:
         return self.tubelet * self.patch * self.patch
+
+    @property
+    def pooled_dim(self) -> int:
+        """Width of the pooled encoder output that the latent head reads (see ``pool``)."""
+        _, gh, gw = self.grid
+        return self.embed_dim * (gh * gw if self.pool == "spatial" else 1)
 
     @property
     def num_masked(self) -> int:
@@ -331,8 +336,7 @@ class MaskedVideoAutoEncoder(nn.Module):
         self.register_buffer("pos_enc", sincos_3d(cfg.grid, d), persistent=False)
         self.blocks = nn.ModuleList(Block(d, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
         self.norm = nn.LayerNorm(d)
-        _, gh, gw = cfg.grid
-        self.to_latent = nn.Linear(d * (gh * gw if cfg.pool == "spatial" else 1), 2 * cfg.latent_dim)
+        self.to_latent = nn.Linear(cfg.pooled_dim, 2 * cfg.latent_dim)
         self.from_latent = nn.Linear(cfg.latent_dim, n * dd)
         self.register_buffer("pos_dec", sincos_3d(cfg.grid, dd), persistent=False)
         if cfg.decoder == "conv":

@@ -101,10 +101,11 @@ class ActorCritic(nn.Module):
 
     def evaluate(
         self, obs: torch.Tensor, actions: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Log-probs [B] of given raw actions, policy entropy [B] and values [B] (for the PPO loss)."""
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Log-probs [B] of given raw actions, policy entropy [B], values [B] and the policy mean
+        [B, A] (for the PPO loss and a teacher-imitation loss on the same forward pass)."""
         dist = self.distribution(obs)
-        return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1), self.value(obs)
+        return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1), self.value(obs), dist.mean
 
     def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         """The policy mean clipped to [-1, 1], the deterministic action a motion prior applies."""

@@ -394,7 +394,7 @@ class PPO:
             perm = torch.randperm(batch, generator=self.generator, device=self.device)
             for start in range(0, mb_size * cfg.num_minibatches, mb_size):
                 mb = perm[start:start + mb_size]
-                new_logp, entropy, new_value = self.model.evaluate(b_obs[mb], b_actions[mb])
+                new_logp, entropy, new_value, new_mean = self.model.evaluate(b_obs[mb], b_actions[mb])
                 log_ratio = new_logp - b_logp[mb]
                 ratio = log_ratio.exp()
                 with torch.no_grad():
@@ -418,8 +418,7 @@ class PPO:
                 loss = cfg.vf_coef * v_loss if value_only else pg_loss - cfg.ent_coef * ent + cfg.vf_coef * v_loss
                 teacher_loss = torch.zeros(())
                 if b_teacher is not None:
-                    teacher_loss = teacher_imitation_loss(self.model.actor(b_obs[mb]), b_teacher[mb],
-                                                          cfg.teacher_loss)
+                    teacher_loss = teacher_imitation_loss(new_mean, b_teacher[mb], cfg.teacher_loss)
                     if not value_only:
                         loss = loss + cfg.teacher_coef * teacher_loss
 

@@ -25,7 +25,7 @@ from ..config import CageConfig, SpeciesConfig, TaskConfig
 from ..errors import UserError
 from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 from .ppo import PPO, PPOConfig, load_checkpoint, rollout, save_checkpoint
-from .vec_env import HEADING_SPREAD_DEG, SchoolEnv
+from .vec_env import HEADING_SPREAD_DEG, W_BIO, SchoolEnv
 
 TRAIN_PPO = {"update_epochs": 5, "num_minibatches": 8, "init_log_std": -1.0}
 """PPO settings of `cbil train` where they differ from PPOConfig's defaults: 800 agents x 64 steps
@@ -74,7 +74,7 @@ class RunConfig:
     teacher: str | None = None
     """The rule controller ('rules' or 'boids', with teacher_params) that PPOConfig.teacher_coef
     imitates: the cloned one, or any other while fine-tuning."""
-    bio_weight: float = 0.1
+    bio_weight: float = W_BIO
     """W_B of the training reward (the paper's 0.1; W_H stays 0.5). Evaluation scores r^H alone."""
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
@@ -140,6 +140,11 @@ class Trainer:
             except json.JSONDecodeError as exc:
                 raise UserError(f"--resume: {meta_path} is not valid JSON ({exc}); start a new run") from exc
             mine = json.loads(json.dumps(self._run_json()))
+            if isinstance(saved.get("run"), dict):
+                # fields added to RunConfig since the run started take their defaults there
+                defaults = json.loads(json.dumps(dataclasses.asdict(RunConfig(task="", species=""))))
+                saved["run"] = {**{k: v for k, v in defaults.items() if k not in ("task", "species")},
+                                **saved["run"]}
             diffs = [k for k in mine if saved.get(k) != mine[k]]
             if diffs:
                 raise UserError(f"--resume: the run in {self.out} differs in {', '.join(diffs)}; "
