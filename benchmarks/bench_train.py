@@ -4,10 +4,11 @@
 
 1. training: agent-steps/s of whole PPO iterations (simulation, observations, rewards, policy
    sampling and PPO updates together), next to the environment alone with random actions in the
-   same run (the ratio says how much of the time learning takes);
+   same run (the ratio says how much of the time learning takes), and the same for a residual
+   policy (the rule controller's kernel runs every step for its base actions);
 2. inference: steps/s of a 10,000-agent animation-mode school driven by a policy (observation
-   kernel, 4 x 128 policy forward pass, dynamics with collision resolution), next to the same
-   school driven by the Boids rule controller.
+   kernel, 4 x 128 policy forward pass, dynamics with collision resolution), plain and residual
+   on the rule controller, next to the same school driven by the Boids rule controller.
 """
 
 import argparse
@@ -62,10 +63,23 @@ def main() -> None:
         obs = rollout(env, ppo, obs).clone()
         ppo.update()
     train_rate = args.updates * ppo.cfg.num_steps * env.num_agents / (time.perf_counter() - t0)
+
+    from cbil_taichi.evaluation import controller_policy
+
+    base = controller_policy("rules")
+    res = PPO.for_env(env, PPOConfig(**{**TRAIN_PPO, "residual": True}))
+    obs = rollout(env, res, obs, base=base)
+    res.update()
+    t0 = time.perf_counter()
+    for _ in range(args.updates):
+        obs = rollout(env, res, obs, base=base).clone()
+        res.update()
+    residual_rate = args.updates * res.cfg.num_steps * env.num_agents / (time.perf_counter() - t0)
     print(f"training: {args.envs} envs x {args.fish} fish, PPO {ppo.cfg.update_epochs} epochs x "
           f"{ppo.cfg.num_minibatches} minibatches per {ppo.cfg.num_steps * env.num_agents:,} transitions")
     print(f"  environment alone  {env_rate:10,.0f} agent-steps/s")
     print(f"  whole training     {train_rate:10,.0f} agent-steps/s   ({train_rate / env_rate:.2f} of the env rate)")
+    print(f"  residual training  {residual_rate:10,.0f} agent-steps/s   ({residual_rate / env_rate:.2f} of the env rate)")
 
     import tempfile
     from pathlib import Path
@@ -75,17 +89,20 @@ def main() -> None:
                                                              "obs_layout": OBS_LAYOUT,
                                                              "obs_layout_version": OBS_LAYOUT_VERSION})
         prior = load_prior(path)
+        residual = load_prior(export_prior(Path(tmp) / "r.npz", ppo, None, {
+            "task": "circling", "species": "tuna", "obs_layout": OBS_LAYOUT, "obs_layout_version": OBS_LAYOUT_VERSION,
+            "residual_on": {"controller": "rules", "params": {}}}))
     side = 12 * (args.agents / 100) ** (1 / 3)
     cage = CageConfig(width=side, depth=9 * side / 12)
     rates = {}
-    for name in ("policy", "policy_fp32", "boids"):
+    for name in ("policy", "policy_fp32", "residual", "boids"):
         school = School(tuna, cage, SimConfig(num_agents=args.agents))
         school.reset(0)
         if name == "boids":
             ctrl = BoidsController()
         else:  # the controller's default precision ("auto") and exact float32
-            ctrl = LearnedController(prior, TaskConfig(name="circling"),
-                                     precision="auto" if name == "policy" else "float32")
+            ctrl = LearnedController(residual if name == "residual" else prior, TaskConfig(name="circling"),
+                                     precision="float32" if name == "policy_fp32" else "auto")
         ctrl.bind(school)
         for _ in range(3):
             school.step(ctrl.act(school))
@@ -99,6 +116,7 @@ def main() -> None:
     print(f"  learned policy     {rates['policy']:10.1f} steps/s   (precision auto: "
           f"{'bfloat16' if fast_bf16() else 'float32'} on this CPU)")
     print(f"  policy, float32    {rates['policy_fp32']:10.1f} steps/s")
+    print(f"  residual on rules  {rates['residual']:10.1f} steps/s   (precision auto)")
     print(f"  Boids rules        {rates['boids']:10.1f} steps/s   (policy / rules = {rates['policy'] / rates['boids']:.2f})")
 
 

@@ -8,7 +8,9 @@ random direction per episode, the paper's "random states ... within a limited ra
   (mean and std over episodes; the paper's Table "normalized task return", CBIL 0.78 to 0.96);
 * collisions per fish-minute: collisions with walls, surface or fish (each ends that fish's
   episode and respawns it) per fish and minute of simulated time;
-* mean speed, m/s.
+* mean speed, m/s;
+* both of the first two per episode (``per_episode``): episode k starts from the same layout for
+  every controller evaluated with the same seed, so controllers can be compared pairwise.
 """
 
 import numpy as np
@@ -45,23 +47,32 @@ def evaluate(policy, task: TaskConfig, species: SpeciesConfig, episodes: int = 1
         collisions += terminated.view(episodes, fish).float().sum(dim=1)
         speed_sum += float(env.school.speed.to_numpy().mean())
     per_episode = (task_sum / steps).numpy()
+    fish_minutes = fish * seconds / 60.0
     return {"task": task.name, "episodes": episodes, "fish": fish, "seconds": seconds,
             "task_return": float(per_episode.mean()), "task_return_std": float(per_episode.std()),
-            "collisions_per_fish_minute": float(collisions.sum() / (episodes * fish * seconds / 60.0)),
-            "mean_speed": speed_sum / steps}
+            "collisions_per_fish_minute": float(collisions.sum() / (episodes * fish_minutes)),
+            "mean_speed": speed_sum / steps,
+            "per_episode": {"task_return": [float(x) for x in per_episode],
+                            "collisions_per_fish_minute": [float(x) / fish_minutes for x in collisions]}}
 
 
 def prior_policy(prior, precision: str = "float32"):
-    """A policy for :func:`evaluate` from a loaded prior (deterministic; ``precision`` as in Prior.act)."""
+    """A policy for :func:`evaluate` from a loaded prior (deterministic; ``precision`` as in Prior.act;
+    a residual prior runs its base controller on the environment's task state)."""
+    residual = prior.residual_on
+    base = None if residual is None else controller_policy(residual["controller"], residual["params"])
+
     def policy(env, obs):
-        return prior.act(obs.numpy(), precision)
+        return prior.act(obs.numpy(), precision, None if base is None else base(env, obs))
     return policy
 
 
-def ppo_policy(ppo):
-    """A policy for :func:`evaluate` from a PPO learner (its deterministic mean action)."""
+def ppo_policy(ppo, base=None):
+    """A policy for :func:`evaluate` from a PPO learner (its deterministic mean action); ``base``:
+    a residual learner's base controller, a policy in the same form."""
     def policy(env, obs):
-        return ppo.act_deterministic(obs)
+        base_actions = None if base is None else torch.as_tensor(base(env, obs), dtype=torch.float32)
+        return ppo.act_deterministic(obs, base_actions)
     return policy
 
 
@@ -75,9 +86,10 @@ def controller_policy(name: str, params: dict | None = None):
     state = {}
 
     def policy(env, obs):
-        if "ctrl" not in state:
+        if state.get("env") is not env:  # bound to one environment's school and task state
             state["ctrl"] = (GoalRuleController(env.tasks, chosen) if name == "rules" else BoidsController(chosen))
             state["ctrl"].bind(env.school)
+            state["env"] = env
         return np.array(state["ctrl"].act(env.school))
     return policy
 
@@ -105,6 +117,8 @@ def rule_params(name: str, overrides: dict):
     return cls(**{k: float(v) for k, v in overrides.items()})
 
 
-def evaluate_prior_object(ppo, task: TaskConfig, species: SpeciesConfig, episodes: int = 2, seed: int = 1) -> dict:
-    """Evaluate a PPO learner the way `cbil evaluate` evaluates its exported prior."""
-    return evaluate(ppo_policy(ppo), task, species, episodes=episodes, seed=seed)
+def evaluate_prior_object(ppo, task: TaskConfig, species: SpeciesConfig, episodes: int = 2, seed: int = 1,
+                          base=None) -> dict:
+    """Evaluate a PPO learner the way `cbil evaluate` evaluates its exported prior (``base``: a
+    residual learner's base controller, as from :func:`controller_policy`)."""
+    return evaluate(ppo_policy(ppo, base), task, species, episodes=episodes, seed=seed)

@@ -174,6 +174,35 @@ def test_ppo_improves_return(learning_rate, should_learn):
     assert hist[-1]["reward/distance"] == pytest.approx(hist[-1]["rollout_reward"], rel=1e-5)
 
 
+@pytest.mark.parametrize("learning_rate, should_learn", [(3e-4, True), (0.0, False)])
+def test_residual_policy_starts_as_its_base_and_learns_the_correction(learning_rate, should_learn):
+    """A residual learner's mean is base + actor: it starts exactly at the base actions, and in 6
+    updates PPO closes most of the gap between a wrong base (target / 2) and the target (later the
+    noisy policy's optimum drifts from the target where actions clip, the documented bias); the
+    lr=0 control does not move."""
+    env = TargetEnv(num_agents=64, horizon=16)
+    cfg = PPOConfig(**{**LEARN_CFG.__dict__, "residual": True, "learning_rate": learning_rate})
+    ppo = PPO.for_env(env, cfg, seed=0)
+    obs = env.reset(0)
+    np.testing.assert_array_equal(ppo.act_deterministic(obs, obs / 2).numpy(), (obs / 2).numpy())
+    with pytest.raises(ValueError, match="needs the base"):
+        ppo.act_deterministic(obs)
+    with pytest.raises(ValueError, match="not residual"):
+        PPO.for_env(env, LEARN_CFG).act_deterministic(obs, obs / 2)
+
+    def base(env, obs):
+        return obs / 2
+
+    def gap(obs):
+        return float(((ppo.act_deterministic(obs, obs / 2) - obs) ** 2).sum(-1).mean())
+
+    start_gap = gap(obs)
+    for _ in range(6):
+        obs = rollout(env, ppo, obs, base=base)
+        ppo.update()
+    assert (gap(obs) < start_gap / 3) == should_learn, (start_gap, gap(obs))
+
+
 def test_terminations_and_metrics():
     cfg = PPOConfig(num_steps=8, num_minibatches=2, update_epochs=2, target_kl=1e-9, normalize_rewards=True,
                     anneal_lr=True, total_updates=4)

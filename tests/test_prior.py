@@ -201,3 +201,45 @@ def test_bfloat16_actions_are_close_to_float32(exported):
     assert np.array_equal(prior.act(obs[:100], "auto"), exact[:100])  # small batches stay float32
     with pytest.raises(ValueError, match="precision"):
         prior.act(obs, "float16")
+
+
+RESIDUAL = {"controller": "rules", "params": {"wall_brake": 5.0}}
+
+
+def test_residual_prior_adds_its_output_to_the_base_actions(tmp_path):
+    model, rms = make_actor()
+    with torch.no_grad():
+        model.actor[-1].weight.mul_(1 / 3000.0)  # a small correction, so that the sum is not all clipped
+    prior = load_prior(export_prior(tmp_path / "r.npz", model, rms, {**META, "residual_on": RESIDUAL}))
+    assert prior.residual_on == RESIDUAL and prior.metadata["action"] == "clip(base + mean, -1, 1)"
+    obs = obs_batch()
+    base = np.random.default_rng(2).uniform(-1, 1, size=(len(obs), ACT_DIM)).astype(np.float32)
+    with torch.no_grad():
+        ref = model.act_deterministic(rms.normalize(torch.from_numpy(obs)), torch.from_numpy(base)).numpy()
+        correction = model.actor(rms.normalize(torch.from_numpy(obs))).numpy()
+    assert np.abs(correction).max() > 1e-3
+    np.testing.assert_allclose(prior.act(obs, base=base), ref, atol=2e-5)
+    np.testing.assert_allclose(prior.act_numpy(obs, base), ref, atol=2e-5)
+    np.testing.assert_allclose(prior.act(obs, base=base), np.clip(base + correction, -1, 1), atol=2e-5)
+    with pytest.raises(ValueError, match="pass its base actions"):
+        prior.act(obs)
+    with pytest.raises(ValueError, match="base actions must be"):
+        prior.act(obs, base=base[:3])
+    plain = load_prior(export_prior(tmp_path / "p.npz", model, rms, META))
+    with pytest.raises(ValueError, match="takes no base actions"):
+        plain.act(obs, base=base)
+
+
+@pytest.mark.parametrize("residual_on, needle", [
+    ({"controller": "kalman", "params": {}}, "must be one of"),
+    ({"controller": "rules", "params": {"wall_brak": 5}}, "unknown"),
+    ({"controller": "rules"}, "controller and params"),
+    ("rules", "controller and params"),
+])
+def test_bad_residual_metadata_is_one_line_user_error(tmp_path, residual_on, needle):
+    model, rms = make_actor()
+    path = export_prior(tmp_path / "r.npz", model, rms, {**META, "residual_on": RESIDUAL})
+    edit_json(path, residual_on=residual_on)
+    with pytest.raises(UserError, match=needle) as exc:
+        load_prior(path)
+    assert "\n" not in str(exc.value) and "r.json" in str(exc.value)

@@ -86,6 +86,13 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "circling", "--bio-weight", "-0.1"], "--bio-weight"),
     (["--task", "circling", "--bio-weight", "nan"], "--bio-weight"),
     (["--task", "circling", "--action-std", "0"], "--action-std"),
+    (["--task", "circling", "--episode-seconds", "0"], "--episode-seconds"),
+    (["--task", "circling", "--residual-params", "{}"], "needs --residual-on"),
+    (["--task", "circling", "--residual-on", "rules", "--init-controller", "rules"], "pass one of them"),
+    (["--task", "circling", "--residual-on", "rules", "--residual-params", "{\"wall_brak\": 5}"], "unknown"),
+    (["--task", "circling", "--residual-on", "rules", "--residual-params", "{5}"], "not valid JSON"),
+    (["--task", "circling", "--residual-on", "kalman"], "--residual-on"),
+    (["--task", "circling", "--episode-seconds", "-6"], "--episode-seconds"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
     assert main(["train", "--out", str(tmp_path / "r"), *args]) == 2
@@ -180,7 +187,7 @@ def test_fine_tuning_starts_from_the_prior_and_checks_its_task(tiny_run, tmp_pat
     assert float(log[0]["approx_kl"]) == 0.0  # the first updates train the critic alone
 
 
-def test_action_std_resets_the_exploration_noise_of_a_fine_tuned_prior(tiny_run, tmp_path):
+def test_action_std_bio_weight_and_episode_seconds_reach_the_run_and_the_prior(tiny_run, tmp_path):
     """--action-std: the actor's mean stays the prior's, only its std changes (and is recorded)."""
     import torch
 
@@ -258,3 +265,46 @@ def test_teacher_coef_while_fine_tuning_a_prior(tiny_run, tmp_path):
     assert meta["imitated_teacher"]["controller"] == "rules" and "fine_tuned_from" in meta
     assert meta["imitated_teacher"]["teacher_loss"] == "executed"
     assert max(float(r["teacher_loss"]) for r in rows(out / "log.csv")) > 0
+
+
+def test_a_residual_prior_starts_as_its_base_rule_and_runs_it_in_the_controller(tmp_path, capsys):
+    """Before PPO touches the actor (2,048 steps are critic warm-up only) a residual prior acts
+    exactly as its base rule; the learned controller and `cbil evaluate` run that rule under it;
+    fine-tuning it keeps its base, and a different base is refused."""
+    from cbil_taichi.config import CageConfig, SimConfig, TaskConfig, load_species
+    from cbil_taichi.controllers.learned import LearnedController
+    from cbil_taichi.controllers.task_rules import GoalRuleController, GoalRuleParams
+    from cbil_taichi.learn.prior import load_prior
+    from cbil_taichi.sim.school import School
+
+    out = tmp_path / "res"
+    params = {"wall_brake": 5.0, "wall_turn": 1.5}
+    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048", "--residual-on", "rules",
+                 "--residual-params", json.dumps(params), *TINY]) == 0
+    meta = json.loads((out / "prior.json").read_text())
+    assert meta["residual_on"] == {"controller": "rules", "params": params}
+    assert json.loads((out / "run.json").read_text())["run"]["residual_on"] == "rules"
+
+    species = load_species("tuna")
+    school = School(species, CageConfig(), SimConfig(num_agents=40, seed=3))
+    learned = LearnedController(load_prior(out / "prior.npz"), TaskConfig(name="circling"), seed=5)
+    learned.bind(school)
+    rule = GoalRuleController(learned.tasks, GoalRuleParams(**params))
+    rule.bind(school)
+    for _ in range(3):
+        actions = learned.act(school).copy()
+        np.testing.assert_allclose(actions, rule.act(school), atol=1e-6)
+        school.step(actions)
+
+    assert main(["evaluate", "--prior", str(out / "prior.npz"), "--episodes", "2", "--fish", "8", "--seconds", "1",
+                 "--json"]) == 0
+    assert 0.0 <= json.loads(capsys.readouterr().out.strip().splitlines()[-1])["task_return"] <= 1.0
+
+    assert main(["train", "--task", "circling", "--out", str(tmp_path / "ft"), "--steps", "1024", "--init-prior",
+                 str(out / "prior.npz"), *TINY]) == 0
+    assert json.loads((tmp_path / "ft" / "prior.json").read_text())["residual_on"] == meta["residual_on"]
+    capsys.readouterr()
+    assert main(["train", "--task", "circling", "--out", str(tmp_path / "ft2"), "--steps", "1024", "--init-prior",
+                 str(out / "prior.npz"), "--residual-on", "rules", *TINY]) == 2
+    assert "drop --residual-on" in capsys.readouterr().err
+    assert not (tmp_path / "ft2").exists()

@@ -40,6 +40,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--teacher-params", default=None, metavar="JSON",
                         help="with --init-controller or --teacher: override the rule controller's parameters, "
                              "e.g. '{\"cohesion\": 2.0}'")
+    parser.add_argument("--residual-on", default=None, choices=("rules", "boids"),
+                        help="train a residual policy: this rule controller's action plus the network's "
+                             "correction (starts as the controller itself; residual policy learning)")
+    parser.add_argument("--residual-params", default=None, metavar="JSON",
+                        help="with --residual-on: override the base controller's parameters, "
+                             "e.g. '{\"wall_brake\": 5}'")
     parser.add_argument("--action-std", type=positive_float, default=None,
                         help="start the policy's exploration std here (default: 0.37 from scratch, 0.22 after "
                              "--init-controller, the prior's own with --init-prior); e.g. 0.2 to fine-tune a "
@@ -57,6 +63,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--teacher", default=None, choices=("rules", "boids"),
                         help="the rule controller --teacher-coef imitates when it is not cloned first "
                              "(e.g. while fine-tuning an --init-prior)")
+    parser.add_argument("--episode-seconds", type=positive_float, default=20.0,
+                        help="time limit of a training episode (default 20 s, as evaluation); shorter ones "
+                             "spend more of the training on the start from the limited-range layout, where "
+                             "the circling school loses its return and meets the walls")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -89,19 +99,23 @@ def run(args) -> int:
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
     start, init_sha, teacher_params = _starting_point(args, species.name, OBS_LAYOUT, OBS_LAYOUT_VERSION)
+    residual_on, residual_params = _residual(args, start)
     ppo = _ppo_overrides(args)
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
                     direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
                     train_task=train_task, init_controller=args.init_controller,
                     teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher,
-                    action_std=args.action_std, bio_weight=args.bio_weight)
+                    action_std=args.action_std, bio_weight=args.bio_weight,
+                    episode_seconds=args.episode_seconds, residual_on=residual_on,
+                    residual_params=residual_params)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
     row = trainer.train(args.steps, progress=not args.quiet)
     from ..evaluation import evaluate_prior_object
 
-    result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1)
+    result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1,
+                                   base=trainer.base)
     meta = {"task": args.task, "species": species.name, "obs_layout": OBS_LAYOUT,
             "obs_layout_version": OBS_LAYOUT_VERSION, "training_command": command,
             "steps": int(trainer.ppo.global_step), "final_task_return": round(result["task_return"], 4),
@@ -112,6 +126,9 @@ def run(args) -> int:
     if args.action_std is not None:
         meta["initial_action_std"] = args.action_std
     meta["bio_weight"] = args.bio_weight
+    meta["episode_seconds"] = args.episode_seconds
+    if residual_on is not None:
+        meta["residual_on"] = {"controller": residual_on, "params": residual_params}
     if args.init_prior is not None:
         meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
                                    ("training_command", "steps", "training_seconds", "npz_sha256",
@@ -138,6 +155,46 @@ def run(args) -> int:
     return 0
 
 
+def _json_params(flag: str, text: str, controller: str) -> dict:
+    """A JSON object of rule-controller parameter overrides; a UserError names what is wrong."""
+    import json
+
+    try:
+        params = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{flag} is not valid JSON ({exc.msg}); give an object such as "
+                        "'{\"cohesion\": 2.0}'") from None
+    if not isinstance(params, dict):
+        raise UserError(f"{flag} must be a JSON object such as '{{\"cohesion\": 2.0}}'")
+    from ..evaluation import rule_params
+
+    rule_params(controller, params)  # names an unknown field
+    return params
+
+
+def _residual(args, start) -> tuple[str | None, dict]:
+    """The base controller of a residual run and its parameters: --residual-on, or the residual
+    --init-prior's own (a fine-tuned residual prior keeps its base)."""
+    if args.residual_params is not None and args.residual_on is None:
+        raise UserError("--residual-params needs --residual-on rules|boids")
+    if args.residual_on is not None and args.init_controller is not None:
+        raise UserError("--residual-on starts from its base controller and --init-controller from a clone; "
+                        "pass one of them")
+    mine = None
+    if args.residual_on is not None:
+        params = {} if args.residual_params is None else _json_params("--residual-params", args.residual_params,
+                                                                      args.residual_on)
+        mine = {"controller": args.residual_on, "params": params}
+    if start is not None:
+        theirs = start.residual_on
+        if mine is not None and theirs != mine:
+            raise UserError(f"--init-prior {args.init_prior} is "
+                            + (f"residual on {theirs}" if theirs else "not residual")
+                            + f", not on {mine}; drop --residual-on to fine-tune it as it is")
+        mine = theirs
+    return (None, {}) if mine is None else (mine["controller"], dict(mine["params"]))
+
+
 def _teacher(args) -> str | None:
     """The rule controller --teacher-coef imitates (None without --teacher-coef)."""
     if args.teacher is not None and args.init_controller not in (None, args.teacher):
@@ -156,7 +213,6 @@ def _teacher(args) -> str | None:
 def _starting_point(args, species: str, layout: str, layout_version: int):
     """Check --init-prior / --init-controller / --teacher-params before any work; returns the
     starting prior (or None), its weights' sha256 and the teacher's parameter overrides."""
-    import json
 
     if args.init_prior is not None and args.init_controller is not None:
         raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
@@ -164,16 +220,7 @@ def _starting_point(args, species: str, layout: str, layout_version: int):
     if args.teacher_params is not None:
         if args.init_controller is None and args.teacher is None:
             raise UserError("--teacher-params needs --init-controller rules|boids (or --teacher)")
-        try:
-            teacher_params = json.loads(args.teacher_params)
-        except json.JSONDecodeError as exc:
-            raise UserError(f"--teacher-params is not valid JSON ({exc.msg}); give an object such as "
-                            "'{\"cohesion\": 2.0}'") from None
-        if not isinstance(teacher_params, dict):
-            raise UserError("--teacher-params must be a JSON object such as '{\"cohesion\": 2.0}'")
-        from ..evaluation import rule_params
-
-        rule_params(args.init_controller or args.teacher, teacher_params)  # names an unknown field
+        teacher_params = _json_params("--teacher-params", args.teacher_params, args.init_controller or args.teacher)
     if args.init_prior is None:
         return None, None, teacher_params
     from ..learn.prior import load_prior

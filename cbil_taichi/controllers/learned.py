@@ -14,6 +14,9 @@ from .base import Controller
 class LearnedController(Controller):
     """Runs a shipped or trained prior (``cbil_taichi.learn.prior``) on any number of agents.
 
+    A residual prior also runs its base rule controller on the same task state and adds to its
+    actions.
+
     ``task`` sets the goal the prior is steered by (circling direction and desired speed v*,
     food for feeding, ranks for chasing); its name must be the prior's task. The observation
     buffer is a torch tensor the Taichi kernel fills in place; the network runs in torch without
@@ -45,7 +48,25 @@ class LearnedController(Controller):
                             f"this school gives {self.observer.size} (K = {school.grid.max_neighbours} "
                             "neighbours); use the species the prior was trained for")
         self._obs = torch.zeros(school.num_agents, self.observer.size)
+        self.base = None
+        if self.prior.residual_on is not None:
+            self.base = base_controller(self.prior.residual_on, self.tasks)
+            self.base.bind(school)
 
     def act(self, school) -> np.ndarray:
         self.observer.observe(self._obs)
-        return self.prior.act(self._obs.numpy(), self.precision)
+        base = None if self.base is None else self.base.act(school)
+        return self.prior.act(self._obs.numpy(), self.precision, base)
+
+
+def base_controller(residual_on: dict, task_state) -> Controller:
+    """The rule controller a residual prior corrects ({"controller", "params"} of its metadata),
+    steered by ``task_state`` (unbound)."""
+    from ..evaluation import rule_params
+    from .boids import BoidsController
+    from .task_rules import GoalRuleController
+
+    params = rule_params(residual_on["controller"], residual_on["params"])
+    if residual_on["controller"] == "rules":
+        return GoalRuleController(task_state, params)
+    return BoidsController(params)

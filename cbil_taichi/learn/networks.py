@@ -12,6 +12,10 @@ ratio is therefore computed on the unclipped sample, which keeps the log-probabi
 tanh-Jacobian correction), at the cost of a small bias where the mean sits near the bounds. The
 deterministic policy (what a shipped prior runs) is ``clip(mean, -1, 1)``.
 
+Residual policies (``base`` given): the Gaussian mean is ``base + actor(obs)``, where ``base`` is
+a rule controller's action in the same state (residual policy learning, Silver et al. 2018); the
+actor then learns a correction to the rule rather than the whole action.
+
 Initialisation is cleanrl's: orthogonal weights with gain sqrt(2) in the hidden layers, 0.01 on
 the actor's output (near-zero initial mean) and 1.0 on the critic's output, zero biases.
 """
@@ -84,15 +88,20 @@ class ActorCritic(nn.Module):
         """State value, shape [B]."""
         return self.critic(obs).squeeze(-1)
 
-    def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
-        mean = self.actor(obs)
+    def mean(self, obs: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
+        """The Gaussian mean [B, A]: the actor's output, plus ``base`` [B, A] for a residual policy."""
+        out = self.actor(obs)
+        return out if base is None else out + base
+
+    def distribution(self, obs: torch.Tensor, base: torch.Tensor | None = None) -> torch.distributions.Normal:
+        mean = self.mean(obs, base)
         return torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))
 
     def act(
-        self, obs: torch.Tensor, generator: torch.Generator | None = None
+        self, obs: torch.Tensor, generator: torch.Generator | None = None, base: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Sample raw (unclipped) actions [B, A]; return them with their log-probs [B] and values [B]."""
-        mean = self.actor(obs)
+        mean = self.mean(obs, base)
         std = self.log_std.exp()
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         actions = mean + std * noise
@@ -100,13 +109,20 @@ class ActorCritic(nn.Module):
         return actions, logp, self.value(obs)
 
     def evaluate(
-        self, obs: torch.Tensor, actions: torch.Tensor
+        self, obs: torch.Tensor, actions: torch.Tensor, base: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Log-probs [B] of given raw actions, policy entropy [B], values [B] and the policy mean
         [B, A] (for the PPO loss and a teacher-imitation loss on the same forward pass)."""
-        dist = self.distribution(obs)
+        dist = self.distribution(obs, base)
         return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1), self.value(obs), dist.mean
 
-    def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+    def act_deterministic(self, obs: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
         """The policy mean clipped to [-1, 1], the deterministic action a motion prior applies."""
-        return clip_action(self.actor(obs))
+        return clip_action(self.mean(obs, base))
+
+    def zero_actor_output(self) -> None:
+        """Zero the actor's output layer: a residual policy then starts as its base controller."""
+        with torch.no_grad():
+            last = self.actor_linears()[-1]
+            last.weight.zero_()
+            last.bias.zero_()

@@ -120,6 +120,11 @@ class PPOConfig:
     it on the same side (clipping makes them equal). The second suits a PPO-trained prior, whose
     means often lie far outside [-1, 1]."""
 
+    residual: bool = False
+    """Residual policy: the mean is a base controller's action plus the actor's output (``act``,
+    ``act_deterministic`` and ``rollout`` then take the base actions); the actor's output layer
+    starts at zero, so learning starts from the base controller itself."""
+
     def __post_init__(self) -> None:
         problems = []
         if self.num_steps < 1:
@@ -192,7 +197,7 @@ class RolloutBuffer:
     """[num_steps, M] transitions: normalised obs, raw actions, log-probs, values, rewards, dones."""
 
     def __init__(self, num_steps: int, num_agents: int, obs_dim: int, act_dim: int, device,
-                 with_teacher: bool = False) -> None:
+                 with_teacher: bool = False, with_base: bool = False) -> None:
         shape = (num_steps, num_agents)
         self.num_steps = num_steps
         self.obs = torch.zeros(*shape, obs_dim, device=device)
@@ -200,6 +205,8 @@ class RolloutBuffer:
         # a teacher's actions in the same states, for PPOConfig.teacher_coef
         self.teacher_actions = torch.zeros(*shape, act_dim, device=device) if with_teacher else None
         self.teacher_recorded = torch.zeros(num_steps, dtype=torch.bool, device=device)
+        # a residual policy's base actions, part of its mean
+        self.base_actions = torch.zeros(*shape, act_dim, device=device) if with_base else None
         self.logp = torch.zeros(shape, device=device)
         self.values = torch.zeros(shape, device=device)
         self.rewards = torch.zeros(shape, device=device)
@@ -224,6 +231,8 @@ class PPO:
             torch.manual_seed(seed)
             self.model = ActorCritic(obs_dim, act_dim, config.hidden, config.activation,
                                      config.init_log_std).to(self.device)
+            if config.residual:
+                self.model.zero_actor_output()
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate,
                                           eps=config.adam_eps)
         self.generator = torch.Generator(self.device).manual_seed(seed)  # action noise, minibatches
@@ -232,7 +241,7 @@ class PPO:
                                            device=self.device)
                               if config.normalize_rewards else None)
         self.buffer = RolloutBuffer(config.num_steps, num_agents, obs_dim, act_dim, self.device,
-                                    with_teacher=config.teacher_coef > 0)
+                                    with_teacher=config.teacher_coef > 0, with_base=config.residual)
         self.num_updates = 0
         self.global_step = 0    # environment steps summed over agents
         # episode bookkeeping for logging (raw rewards)
@@ -253,9 +262,16 @@ class PPO:
         """Observations as the network sees them (no statistics update)."""
         return self.obs_rms.normalize(obs) if self.cfg.normalize_obs else obs
 
+    def _base(self, base: torch.Tensor | None) -> torch.Tensor | None:
+        if self.cfg.residual != (base is not None):
+            raise ValueError("a residual policy needs the base controller's actions, a plain one takes none"
+                             if self.cfg.residual else "base actions given to a policy that is not residual")
+        return None if base is None else base.to(self.device, torch.float32)
+
     @torch.no_grad()
-    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def act(self, obs: torch.Tensor, base: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Sample actions for obs [M, obs_dim] and record the step's first half in the buffer.
+        ``base`` [M, act_dim]: the base controller's actions (a residual policy only).
 
         Returns ``(actions, logp, value)``: actions [M, act_dim] clipped to [-1, 1] (what the env
         gets), log-probabilities [M] of the raw unclipped sample (what is stored), values [M].
@@ -266,13 +282,16 @@ class PPO:
             raise RuntimeError("act() called twice without process_env_step()")
         if buf.step >= buf.num_steps:
             raise RuntimeError("rollout buffer is full: call compute_returns() and update()")
+        base = self._base(base)
         obs = obs.to(self.device, torch.float32)
         if self.cfg.normalize_obs:
             self.obs_rms.update(obs)
         nobs = self.normalize(obs)
-        raw, logp, value = self.model.act(nobs, self.generator)
+        raw, logp, value = self.model.act(nobs, self.generator, base)
         t = buf.step
         buf.obs[t], buf.actions[t], buf.logp[t], buf.values[t] = nobs, raw, logp, value
+        if base is not None:
+            buf.base_actions[t] = base
         buf.acted = True
         return clip_action(raw), logp, value
 
@@ -289,9 +308,9 @@ class PPO:
         buf.teacher_recorded[buf.step] = True
 
     @torch.no_grad()
-    def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+    def act_deterministic(self, obs: torch.Tensor, base: torch.Tensor | None = None) -> torch.Tensor:
         """Mean action clipped to [-1, 1], for evaluation; records and updates nothing."""
-        return self.model.act_deterministic(self.normalize(obs.to(self.device, torch.float32)))
+        return self.model.act_deterministic(self.normalize(obs.to(self.device, torch.float32)), self._base(base))
 
     @torch.no_grad()
     def process_env_step(self, rewards: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
@@ -386,6 +405,7 @@ class PPO:
             if not bool(buf.teacher_recorded.all()):
                 raise RuntimeError("teacher_coef > 0 needs record_teacher() at every rollout step")
             b_teacher = buf.teacher_actions.reshape(-1, self.act_dim)
+        b_base = buf.base_actions.reshape(-1, self.act_dim) if buf.base_actions is not None else None
 
         sums = dict(policy_loss=0.0, value_loss=0.0, entropy=0.0, approx_kl=0.0, old_approx_kl=0.0,
                     clip_fraction=0.0, teacher_loss=0.0)
@@ -394,7 +414,8 @@ class PPO:
             perm = torch.randperm(batch, generator=self.generator, device=self.device)
             for start in range(0, mb_size * cfg.num_minibatches, mb_size):
                 mb = perm[start:start + mb_size]
-                new_logp, entropy, new_value, new_mean = self.model.evaluate(b_obs[mb], b_actions[mb])
+                new_logp, entropy, new_value, new_mean = self.model.evaluate(
+                    b_obs[mb], b_actions[mb], None if b_base is None else b_base[mb])
                 log_ratio = new_logp - b_logp[mb]
                 ratio = log_ratio.exp()
                 with torch.no_grad():
@@ -512,13 +533,15 @@ class PPO:
 
 
 @torch.no_grad()
-def rollout(env, ppo: PPO, obs: torch.Tensor, teacher=None) -> torch.Tensor:
+def rollout(env, ppo: PPO, obs: torch.Tensor, teacher=None, base=None) -> torch.Tensor:
     """Collect ``num_steps`` steps from ``env`` into ``ppo`` and compute returns; returns the next obs.
 
     ``teacher(env, obs) -> actions [M, act_dim]``, given with ``teacher_coef > 0``, labels every
-    state the policy visits (evaluated before the step, so it sees the same state)."""
+    state the policy visits (evaluated before the step, so it sees the same state). ``base(env,
+    obs)`` in the same form gives a residual policy's base actions."""
     for _ in range(ppo.cfg.num_steps):
-        actions, _, _ = ppo.act(obs)
+        base_actions = None if base is None else torch.as_tensor(base(env, obs), dtype=torch.float32)
+        actions, _, _ = ppo.act(obs, base_actions)
         if teacher is not None:
             ppo.record_teacher(torch.as_tensor(teacher(env, obs), dtype=torch.float32))
         obs, rewards, terminated, truncated, info = env.step(actions)

@@ -11,6 +11,10 @@ Files (``export_prior``; both written atomically, the JSON last)::
                  training_command, steps, final_task_return, created (UTC ISO 8601),
                  npz_sha256, plus any other metadata keys given
 
+A residual prior (metadata ``residual_on`` = {"controller": "rules" | "boids", "params": {...}})
+adds its output to that rule controller's action in the same state before the clip: ``act`` then
+takes the base actions (``LearnedController`` and ``evaluation.prior_policy`` compute them).
+
 Acting (``Prior.act``) is deterministic: ``z = clip((obs - mean) / sqrt(var + eps), -clip, clip)``,
 hidden layers ``h = act(W h + b)``, output ``clip(W h + b, -1, 1)`` -- the Gaussian mean clipped the
 way training clips applied actions (``networks.clip_action``), no tanh squashing.
@@ -123,7 +127,7 @@ def export_prior(path_npz: str | Path, ppo_or_actor, normaliser: RunningMeanStd 
         "hidden": list(model.hidden),
         "activation": model.activation,
         "normalization": {**norm, "clip": None if math.isinf(norm["clip"]) else norm["clip"]},
-        "action": "clip(mean, -1, 1)",
+        "action": "clip(base + mean, -1, 1)" if metadata.get("residual_on") else "clip(mean, -1, 1)",
         "training_command": metadata.get("training_command"),
         "steps": metadata.get("steps"),
         "final_task_return": metadata.get("final_task_return"),
@@ -173,22 +177,33 @@ class Prior:
         self._torch_mean = torch.from_numpy(obs_mean)
         self._torch_inv_std = torch.from_numpy(self._inv_std)
         self._bf16 = [(w.to(torch.bfloat16), b.to(torch.bfloat16)) for w, b in self._torch]
+        self.residual_on: dict | None = metadata.get("residual_on") or None
+        """{"controller", "params"} of the rule controller a residual prior corrects, else None."""
 
     def actor_arrays(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The actor's layers as (weight [out, in], bias [out]) float32 copies, input to output."""
         return [(np.ascontiguousarray(w.T), b.copy()) for w, b in zip(self._weights_t, self._biases)]
 
-    def _check(self, obs: np.ndarray) -> np.ndarray:
+    def _check(self, obs: np.ndarray, base: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"prior {self.path.name} takes obs [M, {self.obs_dim}], got {obs.shape}")
-        return obs
+        if (self.residual_on is None) != (base is None):
+            raise ValueError(f"prior {self.path.name} is residual on {self.residual_on['controller']}: pass its "
+                             "base actions" if self.residual_on else
+                             f"prior {self.path.name} is not residual: it takes no base actions")
+        if base is not None:
+            base = np.asarray(base, dtype=np.float32)
+            if base.shape != (obs.shape[0], self.act_dim):
+                raise ValueError(f"base actions must be [{obs.shape[0]}, {self.act_dim}], got {base.shape}")
+        return obs, base
 
-    def act(self, obs: np.ndarray, precision: str = "float32") -> np.ndarray:
+    def act(self, obs: np.ndarray, precision: str = "float32", base: np.ndarray | None = None) -> np.ndarray:
         """Deterministic actions float32 [M, act_dim] in [-1, 1] for obs float32 [M, obs_dim].
 
-        ``precision``: "float32", "bfloat16" (matrix products only) or "auto" (see module doc)."""
-        obs = self._check(obs)
+        ``precision``: "float32", "bfloat16" (matrix products only) or "auto" (see module doc).
+        ``base`` [M, act_dim]: the base controller's actions, for a residual prior only."""
+        obs, base = self._check(obs, base)
         precision = resolve(precision, obs.shape[0], BF16_MIN_BATCH)
         x = torch.from_numpy(obs)
         act_fn = torch.tanh if self.activation == "tanh" else torch.nn.functional.elu
@@ -203,11 +218,14 @@ class Prior:
                     h = torch.addmm(b, h, w)  # w is [in, out], contiguous: the fastest GEMM layout here
                 if i < last:
                     h = h.tanh_() if self.activation == "tanh" else act_fn(h)
+            if base is not None:
+                h += torch.from_numpy(base)
             return h.clamp_(-1.0, 1.0).numpy()
 
-    def act_numpy(self, obs: np.ndarray) -> np.ndarray:
+    def act_numpy(self, obs: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
         """The same as ``act`` in plain numpy (reference implementation; slower, see module doc)."""
-        h = (self._check(obs) - self.obs_mean) * self._inv_std
+        obs, base = self._check(obs, base)
+        h = (obs - self.obs_mean) * self._inv_std
         np.clip(h, -self.obs_clip, self.obs_clip, out=h)
         last = len(self._weights_t) - 1
         for i, (w, b) in enumerate(zip(self._weights_t, self._biases)):
@@ -218,6 +236,8 @@ class Prior:
                     np.tanh(h, out=h)
                 else:
                     h = np.where(h > 0, h, np.expm1(np.minimum(h, 0)))
+        if base is not None:
+            h += base
         return np.clip(h, -1.0, 1.0, out=h)
 
     def check_compatible(self, layout_name: str, layout_version: int, species: str | None = None) -> None:
@@ -266,6 +286,17 @@ def load_prior(path: str | Path) -> Prior:
         float(norm["eps"])
     except (TypeError, ValueError, KeyError) as exc:
         raise UserError(f"motion prior metadata {json_path} has a bad field ({exc}); {fix}") from None
+    residual = meta.get("residual_on")
+    if residual is not None:
+        from ..evaluation import rule_params
+
+        if not isinstance(residual, dict) or not isinstance(residual.get("params"), dict):
+            raise UserError(f"motion prior metadata {json_path}: residual_on must be an object with "
+                            f"controller and params; {fix}")
+        try:
+            rule_params(residual.get("controller"), residual["params"])
+        except UserError as exc:
+            raise UserError(f"motion prior metadata {json_path}: residual_on: {exc}; {fix}") from None
     if meta["activation"] not in ACTIVATIONS:
         raise UserError(f"motion prior {json_path} uses activation {meta['activation']!r}, "
                         f"expected one of {sorted(ACTIVATIONS)}; {fix}")

@@ -34,8 +34,8 @@ needed to learn in minutes; a smaller initial action noise (std 0.37) keeps a sc
 colliding while it learns."""
 
 CRITIC_WARMUP_UPDATES = 4
-"""Updates that train only the critic when a run starts from a prior or a cloned controller: neither
-brings a critic, and advantages from an untrained one would first unlearn the policy."""
+"""Updates that train only the critic when a run starts from a prior, a cloned controller or a
+residual on a rule controller: none brings a critic, and advantages from an untrained one would first unlearn the policy."""
 
 LOG_FIELDS = ["update", "agent_steps", "seconds", "agent_steps_per_s", "reward", "task_return",
               "collisions_per_agent_step"]
@@ -76,6 +76,11 @@ class RunConfig:
     imitates: the cloned one, or any other while fine-tuning."""
     bio_weight: float = W_BIO
     """W_B of the training reward (the paper's 0.1; W_H stays 0.5). Evaluation scores r^H alone."""
+    residual_on: str | None = None
+    """Train a residual policy on this rule controller ('rules' or 'boids', with residual_params):
+    its action plus the network's output (PPOConfig.residual)."""
+    residual_params: dict = dataclasses.field(default_factory=dict)
+    """Overrides of that controller's parameters (GoalRuleParams or BoidsParams fields)."""
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
@@ -108,13 +113,18 @@ class Trainer:
         self.env = SchoolEnv(species, cage, self.task, num_envs=run.envs, agents_per_env=run.fish,
                              episode_seconds=run.episode_seconds, seed=run.seed,
                              heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight)
-        cfg = PPOConfig(**run.ppo)
+        cfg = PPOConfig(**{**run.ppo, "residual": run.residual_on is not None})
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
         self.log_path = self.out / "log.csv"
         self.checkpoint_path = self.out / "checkpoint.npz"
         self.elapsed = 0.0
         self.term_names: list[str] = []
         self.teacher = None
+        self.base = None
+        if run.residual_on is not None:
+            from ..evaluation import controller_policy
+
+            self.base = controller_policy(run.residual_on, run.residual_params)
         if cfg.teacher_coef > 0:
             if run.teacher is None:
                 raise UserError("a teacher-imitation loss (--teacher-coef) needs a teacher: "
@@ -167,9 +177,14 @@ class Trainer:
                                           self.run.seed, self.run.teacher_params)
                 with atomic_path(self.out / "clone.json") as tmp:
                     tmp.write_text(json.dumps(report, indent=1))
-            if self.run.action_std is not None:
+            std = self.run.action_std
+            if std is None and self.run.residual_on is not None and self.run.init_prior is None:
+                from .clone import CLONE_LOG_STD
+
+                std = math.exp(CLONE_LOG_STD)  # as after cloning: first rollouts behave like the base
+            if std is not None:
                 with torch.no_grad():
-                    self.ppo.model.log_std.fill_(math.log(self.run.action_std))
+                    self.ppo.model.log_std.fill_(math.log(std))
             with atomic_path(meta_path) as tmp:
                 tmp.write_text(json.dumps(self._run_json(), indent=1))
 
@@ -232,8 +247,9 @@ class Trainer:
         row: dict = {}
         while ppo.global_step < total_agent_steps:
             t0 = time.perf_counter()
-            obs = rollout(env, ppo, obs, self.teacher).clone()
-            warm_started = self.run.init_prior is not None or self.run.init_controller is not None
+            obs = rollout(env, ppo, obs, self.teacher, self.base).clone()
+            warm_started = (self.run.init_prior is not None or self.run.init_controller is not None
+                            or self.run.residual_on is not None)
             warming_up = warm_started and ppo.num_updates < CRITIC_WARMUP_UPDATES
             metrics = ppo.update(value_only=warming_up)
             now = time.perf_counter()
