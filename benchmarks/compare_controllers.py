@@ -9,6 +9,10 @@ so the difference prior - controller is taken episode by episode; the table give
 all episodes and the standard error of that mean (std / sqrt(n)): a difference within about two
 standard errors of 0 is a tie at this many episodes. The first rule object is the comparison
 baseline of the issue (`{}`: the default rule controller).
+
+For a residual prior it also prints the size of the learned correction (prior action - base
+action, per action component, over every fish and step of the first seed's episodes) beside the
+size of the base actions.
 """
 
 import argparse
@@ -32,6 +36,27 @@ def per_episode(policy_factory, task, species, seeds, episodes):
     return np.array(ret), np.array(col)
 
 
+def correction_size(prior, task, species, seed, episodes):
+    """Mean |prior - base| and mean |base| per action component, and the share of components the
+    correction moves by more than 0.05, over one seed's evaluation."""
+    residual = prior.residual_on
+    base = controller_policy(residual["controller"], residual["params"])
+    sums = {"correction": 0.0, "base": 0.0, "moved": 0.0, "n": 0}
+
+    def policy(env, obs):
+        b = base(env, obs)
+        a = prior.act(obs.numpy(), "float32", b)
+        diff = np.abs(a - np.clip(b, -1.0, 1.0))
+        sums["correction"] += float(diff.sum())
+        sums["base"] += float(np.abs(b).sum())
+        sums["moved"] += float((diff > 0.05).sum())
+        sums["n"] += diff.size
+        return a
+    evaluate(policy, task, species, episodes=episodes, seed=seed)
+    n = sums["n"]
+    return sums["correction"] / n, sums["base"] / n, sums["moved"] / n
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--prior", required=True)
@@ -52,6 +77,10 @@ def main() -> None:
         task = TaskConfig(name=name, direction=direction).validate()
         p_ret, p_col = per_episode(lambda: prior_policy(prior), task, species, args.seeds, args.episodes)
         print(f"| {direction} | prior | {p_ret.mean():.4f} | {p_col.mean():.3f} | | |", flush=True)
+        if prior.residual_on is not None:
+            corr, size, moved = correction_size(prior, task, species, args.seeds[0], args.episodes)
+            print(f"|   | (residual: mean correction {corr:.4f} beside mean base action {size:.4f}; "
+                  f"{100 * moved:.1f} % of components moved by > 0.05) | | | | |", flush=True)
         for params in args.rules:
             overrides = json.loads(params)
             r_ret, r_col = per_episode(lambda: controller_policy("rules", overrides), task, species,
