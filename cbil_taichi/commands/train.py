@@ -213,7 +213,6 @@ def _teacher(args) -> str | None:
 def _starting_point(args, species: str, layout: str, layout_version: int):
     """Check --init-prior / --init-controller / --teacher-params before any work; returns the
     starting prior (or None), its weights' sha256 and the teacher's parameter overrides."""
-
     if args.init_prior is not None and args.init_controller is not None:
         raise UserError("--init-prior and --init-controller both set a starting policy; pass one of them")
     teacher_params = {}
