@@ -79,19 +79,26 @@ def ppo_policy(ppo, base=None):
 def controller_policy(name: str, params: dict | None = None):
     """'rules' (the task's goal-following rule controller) or 'boids' as a policy for evaluate;
     ``params`` overrides fields of its parameters (GoalRuleParams or BoidsParams)."""
-    from .controllers.boids import BoidsController
-    from .controllers.task_rules import GoalRuleController
-
-    chosen = rule_params(name, params or {})
+    rule_params(name, params or {})  # a bad name or field fails here, before any environment
     state = {}
 
     def policy(env, obs):
         if state.get("env") is not env:  # bound to one environment's school and task state
-            state["ctrl"] = (GoalRuleController(env.tasks, chosen) if name == "rules" else BoidsController(chosen))
+            state["ctrl"] = rule_controller(name, params or {}, env.tasks)
             state["ctrl"].bind(env.school)
             state["env"] = env
         return np.array(state["ctrl"].act(env.school))
     return policy
+
+
+def rule_controller(name: str, overrides: dict, task_state):
+    """An unbound GoalRuleController ('rules', steered by ``task_state``) or BoidsController
+    ('boids') with parameter ``overrides`` (see :func:`rule_params`)."""
+    from .controllers.boids import BoidsController
+    from .controllers.task_rules import GoalRuleController
+
+    params = rule_params(name, overrides)
+    return GoalRuleController(task_state, params) if name == "rules" else BoidsController(params)
 
 
 def rule_params(name: str, overrides: dict):

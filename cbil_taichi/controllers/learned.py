@@ -50,23 +50,13 @@ class LearnedController(Controller):
         self._obs = torch.zeros(school.num_agents, self.observer.size)
         self.base = None
         if self.prior.residual_on is not None:
-            self.base = base_controller(self.prior.residual_on, self.tasks)
+            from ..evaluation import rule_controller
+
+            self.base = rule_controller(self.prior.residual_on["controller"], self.prior.residual_on["params"],
+                                        self.tasks)
             self.base.bind(school)
 
     def act(self, school) -> np.ndarray:
         self.observer.observe(self._obs)
         base = None if self.base is None else self.base.act(school)
         return self.prior.act(self._obs.numpy(), self.precision, base)
-
-
-def base_controller(residual_on: dict, task_state) -> Controller:
-    """The rule controller a residual prior corrects ({"controller", "params"} of its metadata),
-    steered by ``task_state`` (unbound)."""
-    from ..evaluation import rule_params
-    from .boids import BoidsController
-    from .task_rules import GoalRuleController
-
-    params = rule_params(residual_on["controller"], residual_on["params"])
-    if residual_on["controller"] == "rules":
-        return GoalRuleController(task_state, params)
-    return BoidsController(params)
