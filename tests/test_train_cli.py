@@ -268,7 +268,7 @@ def test_teacher_coef_while_fine_tuning_a_prior(tiny_run, tmp_path):
 
 
 def test_a_residual_prior_starts_as_its_base_rule_and_runs_it_in_the_controller(tmp_path, capsys):
-    """Before PPO touches the actor (2,048 steps are critic warm-up only) a residual prior acts
+    """Before PPO touches the actor (1,024 steps are critic warm-up only) a residual prior acts
     exactly as its base rule; the learned controller and `cbil evaluate` run that rule under it;
     fine-tuning it keeps its base, and a different base is refused."""
     from cbil_taichi.config import CageConfig, SimConfig, TaskConfig, load_species
@@ -279,7 +279,7 @@ def test_a_residual_prior_starts_as_its_base_rule_and_runs_it_in_the_controller(
 
     out = tmp_path / "res"
     params = {"wall_brake": 5.0, "wall_turn": 1.5}
-    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048", "--residual-on", "rules",
+    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "1024", "--residual-on", "rules",
                  "--residual-params", json.dumps(params), *TINY]) == 0
     meta = json.loads((out / "prior.json").read_text())
     assert meta["residual_on"] == {"controller": "rules", "params": params}

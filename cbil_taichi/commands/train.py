@@ -48,7 +48,7 @@ def add_arguments(parser) -> None:
                              "e.g. '{\"wall_brake\": 5}'")
     parser.add_argument("--action-std", type=positive_float, default=None,
                         help="start the policy's exploration std here (default: 0.37 from scratch, 0.22 after "
-                             "--init-controller, the prior's own with --init-prior); e.g. 0.2 to fine-tune a "
+                             "--init-controller or with --residual-on, the prior's own with --init-prior); e.g. 0.2 to fine-tune a "
                              "prior whose std grew large, so PPO tunes the deterministic actions it runs with")
     parser.add_argument("--bio-weight", type=non_negative_float, default=0.1,
                         help="W_B, the weight of the bio-inspired reward beside W_H = 0.5 for the task "

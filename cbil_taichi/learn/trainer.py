@@ -35,7 +35,8 @@ colliding while it learns."""
 
 CRITIC_WARMUP_UPDATES = 4
 """Updates that train only the critic when a run starts from a prior, a cloned controller or a
-residual on a rule controller: none brings a critic, and advantages from an untrained one would first unlearn the policy."""
+residual on a rule controller: none brings a critic, and advantages from an untrained one would
+first unlearn the policy."""
 
 LOG_FIELDS = ["update", "agent_steps", "seconds", "agent_steps_per_s", "reward", "task_return",
               "collisions_per_agent_step"]
