@@ -55,26 +55,22 @@ def main() -> None:
         env.step(actions.uniform_(-1, 1))
     env_rate = n * env.num_agents / (time.perf_counter() - t0)
 
-    ppo = PPO.for_env(env, PPOConfig(**TRAIN_PPO))
-    obs = rollout(env, ppo, obs)
-    ppo.update()  # warm-up
-    t0 = time.perf_counter()
-    for _ in range(args.updates):
-        obs = rollout(env, ppo, obs).clone()
-        ppo.update()
-    train_rate = args.updates * ppo.cfg.num_steps * env.num_agents / (time.perf_counter() - t0)
-
     from cbil_taichi.evaluation import controller_policy
 
-    base = controller_policy("rules")
-    res = PPO.for_env(env, PPOConfig(**{**TRAIN_PPO, "residual": True}))
-    obs = rollout(env, res, obs, base=base)
-    res.update()
-    t0 = time.perf_counter()
-    for _ in range(args.updates):
-        obs = rollout(env, res, obs, base=base).clone()
-        res.update()
-    residual_rate = args.updates * res.cfg.num_steps * env.num_agents / (time.perf_counter() - t0)
+    def training_rate(ppo, obs, base=None):
+        """Agent-steps/s of whole PPO iterations after one warm-up iteration; returns (rate, obs)."""
+        obs = rollout(env, ppo, obs, base=base)
+        ppo.update()
+        t0 = time.perf_counter()
+        for _ in range(args.updates):
+            obs = rollout(env, ppo, obs, base=base).clone()
+            ppo.update()
+        return args.updates * ppo.cfg.num_steps * env.num_agents / (time.perf_counter() - t0), obs
+
+    ppo = PPO.for_env(env, PPOConfig(**TRAIN_PPO))
+    train_rate, obs = training_rate(ppo, obs)
+    residual_ppo = PPO.for_env(env, PPOConfig(**{**TRAIN_PPO, "residual": True}))
+    residual_rate, obs = training_rate(residual_ppo, obs, controller_policy("rules"))
     print(f"training: {args.envs} envs x {args.fish} fish, PPO {ppo.cfg.update_epochs} epochs x "
           f"{ppo.cfg.num_minibatches} minibatches per {ppo.cfg.num_steps * env.num_agents:,} transitions")
     print(f"  environment alone  {env_rate:10,.0f} agent-steps/s")
