@@ -12,6 +12,8 @@ from .config import TASKS, CageConfig, SimConfig, SpeciesConfig, TaskConfig, loa
 from .errors import UserError
 
 CONTROLLERS = ("learned", "rules", "boids")
+STARTS = ("shot", "training")
+"""How a shot lays its fish out; see ``ShotSettings.start``."""
 USD_EXTENSIONS = (".usda", ".usdc", ".usd")
 DOMINANT_COLOR = (0.85, 0.12, 0.1)
 SUBORDINATE_COLOR = (0.95, 0.8, 0.15)
@@ -45,6 +47,11 @@ class ShotSettings:
     """Motion prior .npz for 'learned'; default: the shipped prior of the task."""
     cage: CageConfig = CageConfig()
     """The cage (the paper's 12 m x 12 m x 9 m sea cage by default)."""
+    start: str = "shot"
+    """Initial layout: 'shot' starts a circling school (any controller but boids) already swimming
+    round the cage, every other shot with random headings; 'training' starts as the priors were
+    trained (``SchoolEnv``): random positions, headings within +-45 degrees of one random
+    direction, so that the controller itself has to turn the school in."""
     preroll: float = 1.0
     """Seconds simulated before the first frame so that the school has settled."""
     preview: Path | None = None
@@ -118,52 +125,28 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     """
     from .cli_support import prepare_output
 
-    if settings.controller not in CONTROLLERS:
-        raise UserError(f"unknown controller '{settings.controller}'; choose one of {', '.join(CONTROLLERS)}")
-    if settings.task not in TASKS:
-        raise UserError(f"unknown task '{settings.task}'; choose one of {', '.join(TASKS)}")
-    species = load_species(settings.species)
-    task = TaskConfig(name=settings.task, direction=settings.direction,
-                      min_target_speed=settings.target_speed, max_target_speed=settings.target_speed).validate()
-    prior = None
-    if settings.controller == "learned":
-        from .learn.prior import load_prior
-        from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
-
-        prior = load_prior(settings.prior or shipped_prior(settings.task))
-        prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
+    species, task, prior = _check(settings)
     rig = build_rig(species)
-    cage = settings.cage.validate()
-    sim = SimConfig(num_agents=settings.fish, seed=settings.seed).validate()
     if settings.preview is not None and settings.preview.suffix.lower() != ".png":
         raise UserError(f"--preview {settings.preview}: use a .png file name")
     out = prepare_output(str(settings.out), USD_EXTENSIONS)
     if settings.preview is not None:
         prepare_output(str(settings.preview), (".png",))
 
-    from .animate import record
     from .exporters.usd import write_school_usd
     from .rigs.swim import animate_swim
     from .runtime import init_taichi
-    from .sim.school import School
 
     init_taichi()
     t0 = time.perf_counter()
-    school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
-    # a circling shot starts already swimming round (a user wants circling from the first frame)
-    heading = settings.direction if task.name == "circling" and settings.controller != "boids" else "random"
-    school.reset(settings.seed, heading=heading)
-    controller = build_controller(settings, task, prior)
-    extra = _extra_points(controller, task) if settings.controller != "boids" else {}
-    cache = record(school, controller, settings.seconds, fps=settings.fps, preroll_seconds=settings.preroll,
-                   extra_points=extra)
-    cache = _task_colors(cache, controller, task)
+    cache, controller = _simulate(settings, species, task, prior)
     t1 = time.perf_counter()
     skel = animate_swim(rig, cache)
     written = write_school_usd(out, cache, rig, skel)
     if settings.preview is not None:
         from .exporters.preview import write_preview_png
 
+        cage = settings.cage
         written.append(write_preview_png(settings.preview, cache, cage.half_extents, cage.shape == "cylinder"))
     t2 = time.perf_counter()
     log(f"simulated {settings.fish} {species.name} {task.name} for {settings.seconds:g} s "
@@ -172,6 +155,68 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         log(f"wrote {Path(path).resolve()}")
     log(f"exported in {t2 - t1:.1f} s")
     return [Path(p) for p in written]
+
+
+def simulate_shot(settings: ShotSettings, controller=None):
+    """Simulate a shot without writing anything; returns (AnimationCache, the controller that ran).
+
+    ``controller`` replaces the one ``settings.controller`` names: any object with ``bind(school)``
+    and ``act(school)`` (see controllers/base.py), run through the same layout, preroll and
+    recording as a shot's own controller (tests use this to run a do-nothing controller).
+    """
+    species, task, prior = _check(settings, need_prior=controller is None)
+    return _simulate(settings, species, task, prior, controller)
+
+
+def _check(settings: ShotSettings, need_prior: bool = True):
+    """Validate what a user passed; returns (species, task, loaded prior or None)."""
+    if settings.controller not in CONTROLLERS:
+        raise UserError(f"unknown controller '{settings.controller}'; choose one of {', '.join(CONTROLLERS)}")
+    if settings.task not in TASKS:
+        raise UserError(f"unknown task '{settings.task}'; choose one of {', '.join(TASKS)}")
+    if settings.start not in STARTS:
+        raise UserError(f"unknown start '{settings.start}'; choose one of {', '.join(STARTS)}")
+    species = load_species(settings.species)
+    task = TaskConfig(name=settings.task, direction=settings.direction,
+                      min_target_speed=settings.target_speed, max_target_speed=settings.target_speed).validate()
+    prior = None
+    if settings.controller == "learned" and need_prior:
+        from .learn.prior import load_prior
+        from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
+
+        prior = load_prior(settings.prior or shipped_prior(settings.task))
+        prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
+    settings.cage.validate()
+    SimConfig(num_agents=settings.fish, seed=settings.seed).validate()
+    return species, task, prior
+
+
+def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, prior, controller=None):
+    """Lay the school out by ``settings.start``, run the controller, record; (cache, controller)."""
+    from .animate import record
+    from .runtime import init_taichi
+    from .sim.school import School
+
+    init_taichi()
+    sim = SimConfig(num_agents=settings.fish, seed=settings.seed)
+    school = School(species, settings.cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
+    if settings.start == "training":
+        from .learn.vec_env import HEADING_SPREAD_DEG
+
+        school.reset(settings.seed, heading="spread", spread_deg=HEADING_SPREAD_DEG)
+    else:
+        # a circling shot starts already swimming round (a user wants circling from the first frame)
+        circling = task.name == "circling" and settings.controller != "boids"
+        school.reset(settings.seed, heading=settings.direction if circling else "random")
+    builtin = controller is None
+    if builtin:
+        controller = build_controller(settings, task, prior)
+    extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
+    cache = record(school, controller, settings.seconds, fps=settings.fps, preroll_seconds=settings.preroll,
+                   extra_points=extra)
+    if builtin:
+        cache = _task_colors(cache, controller, task)
+    return cache, controller
 
 
 def _extra_points(controller, task: TaskConfig) -> dict:

@@ -2,6 +2,7 @@
 
     python examples/tuna_circle.py --out tuna.usda [--fish 100] [--seconds 10] [--fps 30]
                                    [--seed 0] [--ccw] [--species tuna|PATH.toml] [--controller rules]
+                                   [--start training]
 """
 
 import sys

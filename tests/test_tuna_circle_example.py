@@ -24,12 +24,15 @@ def run_example(*args: str, cwd: Path | None = None) -> subprocess.CompletedProc
 
 @pytest.fixture(scope="module")
 def shots(tmp_path_factory):
-    """The issue's acceptance shot (37 fish, 3 s, seed 1), clockwise and counterclockwise."""
+    """The issue's acceptance shot (37 fish, 3 s, seed 1), and 8 s shots from the training start
+    (random positions, headings within 45 degrees) circling clockwise and counterclockwise."""
     base = tmp_path_factory.mktemp("shots")
     out = {}
-    for name, extra in (("cw", []), ("ccw", ["--ccw"])):
+    training = ["--seconds", "8", "--fps", "10", "--start", "training"]
+    for name, extra in (("cw", ["--seconds", "3"]), ("cw_training", training),
+                        ("ccw_training", [*training, "--ccw"])):
         path = base / name / "out" / "tuna.usda"  # "out" does not exist yet: it must be created
-        proc = run_example("--out", str(path), "--fish", "37", "--seconds", "3", "--seed", "1", *extra)
+        proc = run_example("--out", str(path), "--fish", "37", "--seed", "1", *extra)
         assert proc.returncode == 0, proc.stderr
         out[name] = (path, proc)
     return out
@@ -103,15 +106,22 @@ def test_tail_moves_more_than_head(shots):
     assert delta[tail].mean() > 3 * delta[head].mean() > 0
 
 
-@pytest.mark.parametrize("name,sign", [("cw", -1), ("ccw", 1)])
-def test_fish_circle_in_the_commanded_direction_inside_the_cage_apart(shots, name, sign):
+@pytest.mark.parametrize("name,direction", [("cw_training", "clockwise"), ("ccw_training", "counterclockwise")])
+def test_fish_circle_in_the_commanded_direction_from_the_training_start(shots, name, direction):
+    """From the training start zero actions leave about half the fish going each way (see
+    test_circling_check.py); the shipped prior turns them in within about 3 s."""
+    from test_circling_check import circling_fraction
+
     path, _ = shots[name]
     p = fish_tracks(Usd.Stage.Open(str(path)))
-    v = np.diff(p, axis=0)
-    # angular momentum about the vertical axis: negative is clockwise seen from above (+Y up)
-    lz = p[1:, :, 2] * v[:, :, 0] - p[1:, :, 0] * v[:, :, 2]
-    fraction = np.mean(np.sign(lz.sum(axis=0)) == sign)
-    assert fraction >= 0.9, f"only {fraction:.0%} of the fish circle {name}"
+    fraction = circling_fraction(p, 10.0, direction)
+    assert fraction >= 0.9, f"only {fraction:.0%} of the fish circle {direction} in the last 5 s"
+
+
+@pytest.mark.parametrize("name", ["cw", "cw_training", "ccw_training"])
+def test_fish_stay_inside_the_cage_apart(shots, name):
+    path, _ = shots[name]
+    p = fish_tracks(Usd.Stage.Open(str(path)))
     cage = CageConfig()
     assert np.all(np.hypot(p[..., 0], p[..., 2]) < cage.radius)
     assert np.all((p[..., 1] < 0) & (p[..., 1] > -cage.depth))
@@ -145,6 +155,7 @@ BAD_INPUTS = [
     (["--out", "{tmp}/x.txt"], "extension"),
     (["--species", "marlin"], "unknown species"),
     (["--species", "{tmp}/slow.toml"], "min_speed"),
+    (["--start", "circle"], "--start"),
 ]
 
 

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from ..cli_support import non_negative_int, positive_float, positive_int
 from ..config import TASKS
-from ..shot import CONTROLLERS, ShotSettings, run_shot
+from ..shot import CONTROLLERS, STARTS, ShotSettings, run_shot
 
 HELP = "simulate a school and write it to USD"
 
@@ -28,6 +28,9 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
     parser.add_argument("--controller", choices=CONTROLLERS, default="learned",
                         help="'learned': the shipped motion prior (default); 'rules': the rule controller; "
                              "'boids': plain flocking")
+    parser.add_argument("--start", choices=STARTS, default="shot",
+                        help="'shot': a circling school starts already swimming round (default); 'training': "
+                             "random positions, headings within 45 degrees of one direction, as in training")
     parser.add_argument("--prior", default=None, help="motion prior .npz to run instead of the shipped one")
     parser.add_argument("--preview", default=None, help="also write a top and side view PNG of the shot")
 
@@ -37,6 +40,6 @@ def run(args) -> int:
         out=Path(args.out), fish=args.fish, seconds=args.seconds, fps=args.fps, seed=args.seed,
         task=args.task, direction="counterclockwise" if getattr(args, "ccw", False) else "clockwise",
         target_speed=getattr(args, "speed", 1.1), species=args.species, controller=args.controller,
-        prior=None if args.prior is None else Path(args.prior),
+        prior=None if args.prior is None else Path(args.prior), start=args.start,
         preview=None if args.preview is None else Path(args.preview)))
     return 0

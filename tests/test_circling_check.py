@@ -1,0 +1,91 @@
+"""A circling check that a do-nothing controller fails (issue 11, item 9).
+
+Shots normally start with the fish already swimming round the cage, and the cage projects them
+back inside, so a controller that outputs zeros "circles" there too. From the training start
+(``ShotSettings.start = "training"``: random positions, headings within +-45 degrees of one random
+direction) the fish must be turned in by the controller: the shipped circling prior mills within
+about 3 s, zero actions leave about half the fish going each way.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cbil_taichi.errors import UserError
+from cbil_taichi.shot import ShotSettings, simulate_shot
+
+DIRECTION_SIGN = {"clockwise": -1, "counterclockwise": 1}
+"""Sign of the angular momentum about the vertical (+Y) cage axis for each direction seen from above."""
+
+CHECK_FISH = 300
+CHECK_SECONDS = 8.0
+"""Shot length after the 1 s preroll: the last 5 s (4 s to 9 s of simulation) follow the prior's
+turn-in from the training start (at least 95 % of fish turning the commanded way after about 3 s)."""
+
+
+def circling_fraction(positions: np.ndarray, fps: float, direction: str, window_seconds: float = 5.0) -> float:
+    """Fraction of fish circling ``direction`` over the last ``window_seconds`` of a shot.
+
+    ``positions`` [T, N, 3] world positions (Y up, cage axis at x = z = 0), sampled at ``fps``.
+    A fish counts when its angular momentum about the cage axis, summed over the window, has the
+    sign of the commanded direction (negative for clockwise seen from above).
+    """
+    positions = np.asarray(positions, np.float64)
+    frames = int(round(window_seconds * fps)) + 1
+    if positions.ndim != 3 or positions.shape[-1] != 3 or len(positions) < frames:
+        raise ValueError(f"need [T >= {frames}, N, 3] positions for a {window_seconds:g} s window "
+                         f"at {fps:g} fps, got {positions.shape}")
+    p = positions[-frames:]
+    v = np.diff(p, axis=0)
+    lz = p[1:, :, 2] * v[:, :, 0] - p[1:, :, 0] * v[:, :, 2]
+    return float(np.mean(np.sign(lz.sum(axis=0)) == DIRECTION_SIGN[direction]))
+
+
+class ZeroActions:
+    """A controller that does nothing: zero change of speed, yaw and pitch for every fish."""
+
+    name = "zeros"
+
+    def bind(self, school) -> None:
+        """Allocate the zero actions for the school's agents."""
+        self.actions = np.zeros((school.num_agents, 3), np.float32)
+
+    def act(self, school) -> np.ndarray:
+        """Zero actions [E*N, 3]."""
+        return self.actions
+
+
+def training_start_fraction(direction: str, controller=None, seed: int = 0,
+                            fish: int = CHECK_FISH, seconds: float = CHECK_SECONDS) -> float:
+    """Circling fraction of a shot from the training start, run by the shot's own path."""
+    settings = ShotSettings(out=Path("unused.usda"), fish=fish, seconds=seconds, seed=seed,
+                            direction=direction, start="training")
+    cache, _ = simulate_shot(settings, controller)
+    return circling_fraction(cache.positions, cache.fps, direction)
+
+
+@pytest.mark.parametrize("direction", ["clockwise", "counterclockwise"])
+def test_prior_circles_from_the_training_start_where_zero_actions_do_not(direction):
+    prior = training_start_fraction(direction, seed=1)
+    zeros = training_start_fraction(direction, ZeroActions(), seed=1)
+    assert prior >= 0.9, f"only {prior:.1%} of {CHECK_FISH} fish circle {direction} under the prior " \
+                         f"(zero actions: {zeros:.1%})"
+    assert zeros < 0.9, f"zero actions pass the check: {zeros:.1%} circle {direction} (prior: {prior:.1%})"
+
+
+def test_fraction_on_hand_built_tracks():
+    t = np.linspace(0.0, 6.0, 61)[:, None]  # 10 fps, 6 s
+    phase = np.linspace(0.0, 2 * np.pi, 4, endpoint=False)[None, :]
+    ccw = np.stack([np.cos(t + phase), np.full((61, 4), -1.0), -np.sin(t + phase)], axis=-1)  # +Y up
+    assert circling_fraction(ccw, 10.0, "counterclockwise") == 1.0
+    assert circling_fraction(ccw, 10.0, "clockwise") == 0.0
+    mixed = np.concatenate([ccw[:, :2], ccw[::-1, 2:]], axis=1)  # two fish each way
+    assert circling_fraction(mixed, 10.0, "clockwise") == 0.5
+    with pytest.raises(ValueError, match="5 s window"):
+        circling_fraction(ccw[:40], 10.0, "clockwise")
+
+
+def test_unknown_start_is_one_line_user_error():
+    with pytest.raises(UserError, match=r"unknown start 'circle'; choose one of shot, training"):
+        simulate_shot(ShotSettings(out=Path("unused.usda"), fish=3, seconds=0.2, start="circle"))
