@@ -1,0 +1,1 @@
+"""Built-in reference scenes (TOML): see cbil_taichi.video.reference."""
