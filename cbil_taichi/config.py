@@ -167,7 +167,9 @@ class SimConfig:
         return self
 
 
-TASKS = ("circling", "alignment", "aggregation", "cohesion", "chasing", "feeding")
+TASKS = ("circling", "alignment", "aggregation", "cohesion", "chasing", "feeding", "none")
+"""The paper's six tasks, and 'none': free swimming with no goal and no task reward (W_H = 0), for
+priors learned from the style and bio rewards alone."""
 DIRECTIONS = ("clockwise", "counterclockwise", "both")
 
 
@@ -180,7 +182,7 @@ class TaskConfig:
     """
 
     name: str = "circling"
-    """One of circling, alignment, aggregation, cohesion, chasing, feeding."""
+    """One of circling, alignment, aggregation, cohesion, chasing, feeding, none (free swimming)."""
     direction: str = "clockwise"
     """Circling direction seen from above; 'both' draws one per environment and episode (training)."""
     min_target_speed: float = 0.8

@@ -62,13 +62,15 @@ def test_rule_controllers_drive_the_examples_too(tmp_path, controller):
 
 
 def test_learned_prior_circles_300_fish_in_the_commanded_direction(tmp_path, ccw=True):
-    """Issue acceptance: 300 fish, 10 s, learned prior: >= 90 % circle the commanded way over the
-    last 5 s and none leaves the cage (counterclockwise here; test_tuna_circle_example checks
-    both directions on the 37-fish shot)."""
+    """Issue acceptance: 300 fish, 10 s from the training start (random layout, headings within
+    +-45 degrees: zero actions would not circle, tests/test_circling_check.py), learned prior: >= 90 %
+    circle the commanded way over the last 5 s and none leaves the cage (counterclockwise here;
+    test_tuna_circle_example checks both directions on the 37-fish shot)."""
     from test_tuna_circle_example import fish_tracks
 
     out = tmp_path / "tuna.usdc"
-    run("tuna_circle.py", out, "--fish", "300", "--seconds", "10", *(["--ccw"] if ccw else []))
+    run("tuna_circle.py", out, "--fish", "300", "--seconds", "10", "--start", "training",
+        *(["--ccw"] if ccw else []))
     p = fish_tracks(Usd.Stage.Open(str(out)))
     last = p[-150:]
     v = np.diff(last, axis=0)

@@ -12,12 +12,28 @@ HELP = "train a motion prior for a task (PPO on the same Taichi kernels)"
 
 def add_arguments(parser) -> None:
     parser.add_argument("--task", required=True, help=f"one of {', '.join(TASKS)}")
-    parser.add_argument("--species", default="tuna", help="built-in species name or a species .toml")
+    parser.add_argument("--method", default="task", choices=("task", "cbil", "amp"),
+                        help="task: bio + task rewards (default); amp: + the style reward of a discriminator on "
+                             "MVAE latents of --reference clips; cbil: the same weighted by implicit-state clusters")
+    parser.add_argument("--reference", action="append", default=[], metavar="VIDEO_OR_TRACKS",
+                        help="with --method cbil|amp: a reference video (mp4, avi, gif) or track file (npy, csv, "
+                             "mat) of the --scene's recording (repeatable); only its training time block is used")
+    parser.add_argument("--scene", default=None,
+                        help="with --method cbil|amp: the reference scene (built-in name such as zebrafish_tank, "
+                             "or a .toml) that sets the species, tank, fish count and camera")
+    parser.add_argument("--mvae", default=None, help="with --method cbil|amp: the frozen MVAE (default: the shipped one)")
+    parser.add_argument("--disc-params", default=None, metavar="JSON",
+                        help="with --method cbil|amp: discriminator settings, e.g. '{\"w_gp\": 5, \"learning_rate\": 1e-4}'")
+    parser.add_argument("--style-weight", type=non_negative_float, default=0.4,
+                        help="with --method cbil|amp: W_S of the training reward (default 0.4, the paper's)")
+    parser.add_argument("--species", default=None, help="built-in species name or a species .toml (default tuna, "
+                                                         "or the --scene's)")
     parser.add_argument("--out", required=True, help="run folder (logs, checkpoints, the exported prior)")
     parser.add_argument("--steps", type=positive_int, default=4_000_000,
                         help="agent-steps to train (summed over all fish; default 4M, the paper's count)")
     parser.add_argument("--envs", type=positive_int, default=16, help="environments trained side by side")
-    parser.add_argument("--fish", type=positive_int, default=50, help="fish per environment (paper: 50)")
+    parser.add_argument("--fish", type=positive_int, default=None,
+                        help="fish per environment (default 50, the paper's; with --scene, the scene's count)")
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--direction", default="both", choices=("clockwise", "counterclockwise", "both"),
                         help="circling: direction(s) to train; 'both' makes one prior for either")
@@ -79,7 +95,19 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     if args.task not in TASKS:
         raise UserError(f"--task {args.task}: unknown task; choose one of {', '.join(TASKS)}")
-    species = load_species(args.species)
+    scene, references, disc = _imitation_arguments(args)
+    if scene is not None:
+        if args.species is not None and load_species(args.species).name != scene.species_config.name:
+            raise UserError(f"--species {args.species} differs from the scene's {scene.species}; drop --species")
+        if args.fish is not None and args.fish != scene.fish:
+            raise UserError(f"--fish {args.fish}: the scene '{scene.name}' films {scene.fish} fish, and the "
+                            "discriminator would tell the counts apart; drop --fish")
+        species, cage, fish = scene.species_config, scene.cage, scene.fish
+    else:
+        from ..config import CageConfig
+
+        species, cage, fish = load_species(args.species or "tuna"), CageConfig(), args.fish or 50
+    args.fish = fish
     train_task = {k: v for k, v in (("food_per_env", args.food), ("feed_reach_bl", args.feed_reach))
                   if v is not None}
     if train_task and args.task != "feeding":
@@ -94,6 +122,7 @@ def run(args) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
+    from ..config import CageConfig
     from ..learn.prior import export_prior
     from ..learn.trainer import RunConfig, Trainer
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
@@ -107,15 +136,17 @@ def run(args) -> int:
                     teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher,
                     action_std=args.action_std, bio_weight=args.bio_weight,
                     episode_seconds=args.episode_seconds, residual_on=residual_on,
-                    residual_params=residual_params)
+                    residual_params=residual_params, method=args.method, references=tuple(references),
+                    reference_sha256=tuple(_sha(r) for r in references),
+                    scene=args.scene, mvae=args.mvae, disc=disc, style_weight=args.style_weight)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
-    trainer = Trainer(run, Path(args.out), species, checkpoint_seconds=args.checkpoint_seconds, command=command)
+    trainer = Trainer(run, Path(args.out), species, cage, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
     row = trainer.train(args.steps, progress=not args.quiet)
     from ..evaluation import evaluate_prior_object
 
     result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1,
-                                   base=trainer.base)
+                                   base=trainer.base, cage=cage, fish=fish)
     meta = {"task": args.task, "species": species.name, "obs_layout": OBS_LAYOUT,
             "obs_layout_version": OBS_LAYOUT_VERSION, "training_command": command,
             "steps": int(trainer.ppo.global_step), "final_task_return": round(result["task_return"], 4),
@@ -126,6 +157,13 @@ def run(args) -> int:
     if args.action_std is not None:
         meta["initial_action_std"] = args.action_std
     meta["bio_weight"] = args.bio_weight
+    meta["method"] = args.method
+    if cage != CageConfig():
+        import dataclasses
+
+        meta["cage"] = dataclasses.asdict(cage)
+    if trainer.imitation is not None:
+        meta["imitation"] = {**trainer.imitation.summary(), "scene": args.scene, "style_weight": args.style_weight}
     meta["episode_seconds"] = args.episode_seconds
     if residual_on is not None:
         meta["residual_on"] = {"controller": residual_on, "params": residual_params}
@@ -153,6 +191,62 @@ def run(args) -> int:
         exported = export_prior(args.export, trainer.ppo, None, meta)
         print(f"wrote {Path(exported).resolve()}")
     return 0
+
+
+def _sha(path: str) -> str:
+    from ..learn.imitation import file_sha256
+
+    return file_sha256(path)
+
+
+def _imitation_arguments(args):
+    """Check --method / --reference / --scene / --mvae / --disc-params before any work; returns the
+    scene (or None), the reference paths and the discriminator overrides."""
+    imitation_flags = [f for f, v in (("--reference", args.reference), ("--mvae", args.mvae),
+                                      ("--disc-params", args.disc_params)) if v]
+    if args.method == "task":
+        if imitation_flags:
+            raise UserError(f"{imitation_flags[0]} applies to --method cbil|amp; add --method cbil or drop it")
+        if args.scene is None:
+            return None, [], {}
+    elif not args.reference:
+        raise UserError(f"--method {args.method} imitates reference videos: pass --reference VIDEO_OR_TRACKS")
+    elif args.scene is None:
+        raise UserError(f"--method {args.method} needs --scene (the recording's framing), e.g. --scene zebrafish_tank")
+    from ..video.reference import load_scene
+
+    scene = load_scene(args.scene)
+    for ref in args.reference:
+        path = Path(ref)
+        if not path.exists():
+            raise UserError(f"--reference {ref} does not exist; check the path")
+        if not path.is_file():
+            raise UserError(f"--reference {ref} is not a file; give a video or a track file")
+    if args.mvae is not None and not Path(args.mvae).is_file():
+        raise UserError(f"--mvae {args.mvae} does not exist; pass a model written by `cbil train-mvae`")
+    disc = {}
+    if args.disc_params is not None:
+        import json
+
+        try:
+            disc = json.loads(args.disc_params)
+        except json.JSONDecodeError as exc:
+            raise UserError(f"--disc-params is not valid JSON ({exc.msg}); give an object such as '{{\"w_gp\": 5}}'") from None
+        if not isinstance(disc, dict):
+            raise UserError("--disc-params must be a JSON object such as '{\"w_gp\": 5}'")
+        import dataclasses
+
+        from ..learn.discriminator import DiscriminatorConfig
+
+        known = {f.name for f in dataclasses.fields(DiscriminatorConfig)}
+        unknown = sorted(set(disc) - known)
+        if unknown:
+            raise UserError(f"--disc-params: unknown {unknown}; known: {', '.join(sorted(known))}")
+        try:
+            DiscriminatorConfig(**disc)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"--disc-params: {exc}") from None
+    return scene, list(args.reference), disc
 
 
 def _json_params(flag: str, text: str, controller: str) -> dict:

@@ -17,9 +17,12 @@ class RandomWalkController(Controller):
 
     name = "random"
 
-    def __init__(self, seed: int = 0, persistence_s: float = 1.5):
+    def __init__(self, seed: int = 0, persistence_s: float = 1.5, wall_look: float = 1.5):
+        """``persistence_s``: correlation time of the wandering; ``wall_look``: distance, metres, at
+        which walls start to repel (scale it with the body length in a small tank)."""
         self.rng = np.random.default_rng(seed)
         self.persistence_s = persistence_s
+        self.wall_look = float(wall_look)
 
     def bind(self, school) -> None:
         super().bind(school)
@@ -37,7 +40,7 @@ class RandomWalkController(Controller):
     def _kernel(self, school: ti.template(), wander: ti.types.ndarray(), actions: ti.types.ndarray()):
         for i in school.pos:
             w = ti.Vector([wander[i, 0], wander[i, 1], wander[i, 2]])
-            desired = school.fwd[i] + w + 3.0 * school.cage.avoidance(school.pos[i], 1.5)
+            desired = school.fwd[i] + w + 3.0 * school.cage.avoidance(school.pos[i], self.wall_look)
             speed = school.min_speed + 0.5 * (1.0 + ti.math.tanh(wander[i, 0])) * (school.max_speed - school.min_speed)
             a = steer_towards(school.yaw[i], school.pitch[i], school.speed[i], desired, speed,
                               school.max_yaw, school.max_pitch, school.max_dv, school.pitch_limit)

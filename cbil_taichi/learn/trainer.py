@@ -5,6 +5,9 @@ A run folder holds::
     run.json          what the run is (task, species, sizes, seed, PPO config, layout): checked on --resume
     log.csv           one row per PPO update: steps, seconds, rewards and every reward term, losses
     checkpoint.npz    PPO state (+ .json), written atomically every ``checkpoint_seconds``
+    discriminator.npz with --method cbil|amp: D, its optimiser and replay buffer, beside each checkpoint
+    reference.npz     with --method cbil|amp: the reference transitions and the clusters (reused on --resume)
+    imitation.json    with --method cbil|amp: references and their time blocks, K, frequencies, centres
     prior.npz/.json   the exported motion prior (weights, normalisation, metadata), at the end
 """
 
@@ -82,6 +85,21 @@ class RunConfig:
     its action plus the network's output (PPOConfig.residual)."""
     residual_params: dict = dataclasses.field(default_factory=dict)
     """Overrides of that controller's parameters (GoalRuleParams or BoidsParams fields)."""
+    method: str = "task"
+    """'task' (bio + task rewards), 'amp' (+ the style reward of D, every transition weighing 1) or
+    'cbil' (+ the style reward weighted by the implicit-state clusters); learn/imitation.py."""
+    references: tuple = ()
+    """Reference videos or track files of --method cbil|amp (their training time blocks only)."""
+    reference_sha256: tuple = ()
+    """Their sha256, so --resume finds the same references."""
+    scene: str | None = None
+    """The ReferenceScene (name or .toml) the references were filmed in and the school is filmed with."""
+    mvae: str | None = None
+    """The frozen MVAE (.npz); None: the shipped default."""
+    disc: dict = dataclasses.field(default_factory=dict)
+    """DiscriminatorConfig overrides (e.g. w_gp)."""
+    style_weight: float = 0.4
+    """W_S of the training reward (the paper's 0.4)."""
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
@@ -111,13 +129,28 @@ class Trainer:
         self.eval_task = TaskConfig(name=run.task, direction=run.direction if run.task == "circling"
                                     else "clockwise").validate()
         self.task = dataclasses.replace(self.eval_task, **run.train_task).validate()
+        self.imitation = None
+        if run.method != "task":
+            from ..video.reference import load_scene
+            from .imitation import build_imitation
+
+            saved = None
+            ref_path = self.out / "reference.npz"
+            if ref_path.is_file() and (self.out / "run.json").is_file():
+                with np.load(ref_path, allow_pickle=False) as data:
+                    saved = {k: data[k] for k in data.files}
+            self.imitation = build_imitation(run.method, list(run.references), load_scene(run.scene), run.envs,
+                                             run.fish, run.mvae, run.disc, run.seed, saved=saved)
         self.env = SchoolEnv(species, cage, self.task, num_envs=run.envs, agents_per_env=run.fish,
                              episode_seconds=run.episode_seconds, seed=run.seed,
-                             heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight)
+                             heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight,
+                             style_reward=None if self.imitation is None else self.imitation.style,
+                             style_weight=run.style_weight)
         cfg = PPOConfig(**{**run.ppo, "residual": run.residual_on is not None})
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
         self.log_path = self.out / "log.csv"
         self.checkpoint_path = self.out / "checkpoint.npz"
+        self.disc_path = self.out / "discriminator.npz"
         self.elapsed = 0.0
         self.term_names: list[str] = []
         self.teacher = None
@@ -161,6 +194,11 @@ class Trainer:
                 raise UserError(f"--resume: the run in {self.out} differs in {', '.join(diffs)}; "
                                 "resume it with its own settings or choose another --out")
             extra = load_checkpoint(self.checkpoint_path, self.ppo)
+            if self.imitation is not None:
+                if not self.disc_path.is_file():
+                    raise UserError(f"--resume: {self.disc_path} is missing; start a new run")
+                with np.load(self.disc_path, allow_pickle=False) as data:
+                    self.imitation.learner.load_arrays({k: data[k] for k in data.files})
             self.elapsed = float(extra.get("seconds", 0.0))
             self._truncate_log(int(extra.get("update", 0)))
             self.env.rng = np.random.default_rng([self.run.seed, int(extra.get("update", 0))])
@@ -186,6 +224,12 @@ class Trainer:
             if std is not None:
                 with torch.no_grad():
                     self.ppo.model.log_std.fill_(math.log(std))
+            if self.imitation is not None:
+                with atomic_path(self.out / "reference.npz") as tmp:
+                    with open(tmp, "wb") as fh:
+                        np.savez(fh, **self.imitation.arrays())
+                with atomic_path(self.out / "imitation.json") as tmp:
+                    tmp.write_text(json.dumps(self.imitation.summary(), indent=1))
             with atomic_path(meta_path) as tmp:
                 tmp.write_text(json.dumps(self._run_json(), indent=1))
 
@@ -249,6 +293,7 @@ class Trainer:
         while ppo.global_step < total_agent_steps:
             t0 = time.perf_counter()
             obs = rollout(env, ppo, obs, self.teacher, self.base).clone()
+            style_metrics = self.imitation.style.update() if self.imitation is not None else {}
             warm_started = (self.run.init_prior is not None or self.run.init_controller is not None
                             or self.run.residual_on is not None)
             warming_up = warm_started and ppo.num_updates < CRITIC_WARMUP_UPDATES
@@ -261,6 +306,7 @@ class Trainer:
                    "task_return": metrics.get("reward/task"),
                    "collisions_per_agent_step": metrics.get("reward/collisions", float("nan"))}
             row.update({k: v for k, v in metrics.items() if k not in row})
+            row.update(style_metrics)
             self._log(row)
             if progress:
                 _progress(ppo.global_step, total_agent_steps, started,
@@ -275,6 +321,10 @@ class Trainer:
         return row
 
     def save_checkpoint(self, seconds: float) -> None:
+        if self.imitation is not None:
+            with atomic_path(self.disc_path) as tmp:
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, **self.imitation.learner.arrays())
         save_checkpoint(self.checkpoint_path, self.ppo, {"update": self.ppo.num_updates, "seconds": seconds,
                                                          "agent_steps": self.ppo.global_step})
 

@@ -7,7 +7,8 @@ Shapes, with M = E * N::
     step(actions)      -> obs [M, obs_dim], rewards [M], terminated bool [M], truncated bool [M], info
         actions        float32 [M, 3] in [-1, 1]: change of speed, yaw, pitch
         info["final_obs"]     [M, obs_dim] the observation each agent saw when its episode ended
-        info["reward_terms"]  name -> [M]: total, task, bio, the five bio terms, collisions (0/1)
+        info["reward_terms"]  name -> [M]: total, task, bio, the five bio terms, collisions (0/1),
+                              style (with a style reward)
 
 The returned tensors are the environment's own buffers, filled in place by Taichi kernels (zero
 copy) and overwritten by the next step: copy what you keep. Episodes: a collision with a wall, the
@@ -19,11 +20,13 @@ afresh after
 ``episode_seconds`` (its agents are truncated and bootstrapped); environments start staggered so
 that resets spread over time.
 
-Reward (paper, eq. total): r = W_S r^S + W_B r^B + W_H r^H with (0.4, 0.1, 0.5); while no style
-reward exists W_S = 0 and the rest are renormalised, r = (0.1 r^B + 0.5 r^H) / 0.6. A style reward
-plugs in through ``style_reward`` (a callable returning [M] in [0, 1]) and brings W_S back.
-``bio_weight`` replaces W_B = 0.1 for training experiments (`cbil train --bio-weight`); a collision
-still ends the agent's episode whatever the weight.
+Reward (paper, eq. total): r = (W_S r^S + W_B r^B + W_H r^H) / (W_S + W_B + W_H) with
+(0.4, 0.1, 0.5), which sum to 1. Without a style reward W_S = 0 (r = (0.1 r^B + 0.5 r^H) / 0.6);
+the task 'none' (free swimming) has W_H = 0. A style reward plugs in through ``style_reward`` (a
+callable ``style_reward(env) -> [M]`` in [0, 1], called once per step after the simulation step and
+before resets; learn/style.py) and brings W_S back; an object with a ``reset()`` method is told when
+every environment is laid out afresh. ``bio_weight`` replaces W_B = 0.1 for training experiments
+(`cbil train --bio-weight`); a collision still ends the agent's episode whatever the weight.
 """
 
 import numpy as np
@@ -51,11 +54,18 @@ class SchoolEnv:
     def __init__(self, species: SpeciesConfig, cage: CageConfig, task: TaskConfig, num_envs: int = 16,
                  agents_per_env: int = 50, episode_seconds: float = 20.0, seed: int = 0,
                  bio: BioRewardConfig = BioRewardConfig(), style_reward=None, stagger: bool = True,
-                 heading_spread_deg: float = HEADING_SPREAD_DEG, bio_weight: float = W_BIO):
+                 heading_spread_deg: float = HEADING_SPREAD_DEG, bio_weight: float = W_BIO,
+                 style_weight: float = W_STYLE):
         task = task.validate()
         if not bio_weight >= 0.0:
             raise ValueError(f"bio_weight must be >= 0, got {bio_weight}")
+        if not style_weight >= 0.0:
+            raise ValueError(f"style_weight must be >= 0, got {style_weight}")
         self.bio_weight = float(bio_weight)
+        self.task_weight = 0.0 if task.name == "none" else W_TASK
+        self.style_weight = float(style_weight) if style_reward is not None else 0.0
+        if self.bio_weight + self.task_weight + self.style_weight <= 0.0:
+            raise ValueError("every reward weight is 0: give the task, the bio or the style reward a weight")
         sim = SimConfig(num_agents=agents_per_env, num_envs=num_envs, mode="training", seed=seed)
         self.school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
         self.task = task
@@ -75,6 +85,7 @@ class SchoolEnv:
         self.task_reward = torch.zeros(m)
         self.bio_terms = torch.zeros(m, NUM_BIO_TERMS)
         self.collided = torch.zeros(m, dtype=torch.int32)
+        self.style = torch.zeros(m)
         self.env_steps = np.zeros(num_envs, np.int64)
         self.rng = np.random.default_rng(seed)
 
@@ -83,6 +94,8 @@ class SchoolEnv:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         self.school.reset(int(self.rng.integers(2**31)), heading="spread", spread_deg=self.heading_spread_deg)
+        if hasattr(self.style_reward, "reset"):
+            self.style_reward.reset()
         self.tasks.reset(self.rng)
         # stagger the time limits so environments do not all reset on the same step
         self.env_steps = (np.arange(self.num_envs) * self.episode_steps) // self.num_envs if self.stagger \
@@ -95,8 +108,9 @@ class SchoolEnv:
         self.school.step(actions.detach().contiguous())
         self._evaluate(self.obs, self.rewards, self.task_reward, self.bio_terms, self.collided)
         if self.style_reward is not None:
-            style = self.style_reward(self)
-            self.rewards.mul_((self.bio_weight + W_TASK)).add_(W_STYLE * style)
+            self.style = torch.as_tensor(self.style_reward(self), dtype=torch.float32)
+            plain = self.bio_weight + self.task_weight
+            self.rewards.mul_(plain).add_(self.style_weight * self.style).div_(plain + self.style_weight)
         terminated = self.collided.bool()
         self.env_steps += 1
         ended = self.env_steps >= self.episode_steps
@@ -124,6 +138,8 @@ class SchoolEnv:
                  "bio": self.bio_terms.mean(dim=1), "collisions": self.collided.float()}
         for k, name in enumerate(BIO_TERMS):
             terms[f"bio/{name}"] = self.bio_terms[:, k]
+        if self.style_reward is not None:
+            terms["style"] = self.style
         return terms
 
     @ti.kernel
@@ -142,7 +158,8 @@ class SchoolEnv:
                 r_bio += terms[k]
             r_bio /= NUM_BIO_TERMS
             task_r[i] = r_task
-            rewards[i] = (self.bio_weight * r_bio + W_TASK * r_task) / (self.bio_weight + W_TASK)
+            rewards[i] = (self.bio_weight * r_bio + self.task_weight * r_task) / ti.max(
+                self.bio_weight + self.task_weight, 1e-9)
             collided[i] = self.school.collided[i]
 
     @ti.kernel

@@ -157,11 +157,13 @@ class School:
             env = i // self.agents_per_env
             others = np.delete(np.arange(env * self.agents_per_env, (env + 1) * self.agents_per_env),
                                i - env * self.agents_per_env)
-            pad = lengths[i] * max(WALL_MARGIN_BL, 0.5) + 0.5
+            # half a metre from the walls in a sea cage, two body lengths in a small tank
+            pad = lengths[i] * max(WALL_MARGIN_BL, 0.5) + min(0.5, 2.0 * lengths[i])
+            pad = np.minimum(pad, 0.45 * (hi - lo))
             cand = rng.uniform(lo + pad, hi - pad, (tries, 3))
             if self.cage.is_cylinder:
                 r = np.hypot(cand[:, 0], cand[:, 2])
-                shrink = np.minimum(1.0, (self.cage.radius - pad) / np.maximum(r, 1e-9))
+                shrink = np.minimum(1.0, (self.cage.radius - pad[0]) / np.maximum(r, 1e-9))
                 cand[:, 0] *= shrink
                 cand[:, 2] *= shrink
             gaps = np.linalg.norm(cand[:, None, :] - all_pos[others][None, :, :], axis=2).min(axis=1) \

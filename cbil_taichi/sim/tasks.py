@@ -25,7 +25,7 @@ import taichi as ti
 
 from ..config import TaskConfig
 
-TASK_IDS = {"circling": 0, "alignment": 1, "aggregation": 2, "cohesion": 3, "chasing": 4, "feeding": 5}
+TASK_IDS = {"circling": 0, "alignment": 1, "aggregation": 2, "cohesion": 3, "chasing": 4, "feeding": 5, "none": 6}
 
 
 @ti.func
@@ -57,8 +57,11 @@ class TaskState:
         self.food_epoch = ti.field(ti.i32, ())
         self.radius = float(task.radius or school.neighbour_radius)
         self.v_max = float(school.max_speed)
-        self.food_lo = [float(v) + 1.0 for v in school.cage.bounds[0]]
-        self.food_hi = [float(v) - 1.0 for v in school.cage.bounds[1]]
+        # food keeps 1 m from the walls, or a quarter of the cage's smallest extent in a small tank
+        lo, hi = (np.asarray(b, np.float64) for b in school.cage.bounds)
+        self.food_margin = float(min(1.0, 0.25 * float(np.min(hi - lo))))
+        self.food_lo = [float(v) + self.food_margin for v in lo]
+        self.food_hi = [float(v) - self.food_margin for v in hi]
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator, envs: np.ndarray | None = None) -> None:
@@ -86,12 +89,13 @@ class TaskState:
         self.food_pos.from_numpy(food.reshape(-1, 3).astype(np.float32))
 
     def random_points(self, rng: np.random.Generator, count: int) -> np.ndarray:
-        """Uniform points inside the cage, 1 m from every wall."""
+        """Uniform points inside the cage, ``food_margin`` (1 m, less in a small tank) from every wall."""
         cage = self.school.cage
+        m = self.food_margin
         pts = []
         while len(pts) < count:
-            p = rng.uniform(*(np.asarray(b) + s for b, s in zip(cage.bounds, (1.0, -1.0))))
-            if not cage.is_cylinder or np.hypot(p[0], p[2]) <= cage.radius - 1.0:
+            p = rng.uniform(*(np.asarray(b) + s for b, s in zip(cage.bounds, (m, -m))))
+            if not cage.is_cylinder or np.hypot(p[0], p[2]) <= cage.radius - m:
                 pts.append(p)
         return np.asarray(pts, np.float32)
 
@@ -184,7 +188,7 @@ class TaskState:
             d, found = self.chase_direction(i)
             g = d
             aux = 1.0 if self.rank[i] == 1 else -1.0
-        else:
+        elif ti.static(self.task_id == 5):
             f = self.nearest_food(i)
             v = self.food_pos[f] - s.pos[i]
             dist = v.norm()
@@ -231,7 +235,7 @@ class TaskState:
                 w = self.task.w_dom if self.rank[i] == 1 else self.task.w_sub
                 raw = w * d.dot(v)
                 r = ti.min(ti.max(0.5 * (raw / (w * self.v_max) + 1.0), 0.0), 1.0)
-        else:
+        elif ti.static(self.task_id == 5):
             raw = self.task.r_feed * self.fed[i]
             r = raw / self.task.r_feed
         return r
@@ -266,7 +270,7 @@ class TaskState:
                         p[c] = lo[c] + u * (hi[c] - lo[c])
                     inside = 1
                     if ti.static(s.cage.is_cylinder):
-                        inside = p[0] ** 2 + p[2] ** 2 <= (s.cage.radius - 1.0) ** 2
+                        inside = p[0] ** 2 + p[2] ** 2 <= (s.cage.radius - self.food_margin) ** 2
                     if inside:
                         break
                 self.food_pos[f] = p

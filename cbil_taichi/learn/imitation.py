@@ -1,0 +1,164 @@
+"""Imitation set-up of a training run: references -> MVAE latents -> transitions, clusters, D, r^S.
+
+``cbil train --method cbil|amp|task``:
+
+* ``task``: bio + task rewards only (W_S = 0), what every earlier prior was trained with;
+* ``amp``: the discriminator on the same video features, every transition weighing 1 (the
+  paper's fair AMP baseline: AMP's discriminator on implicit states, without clustering);
+* ``cbil``: the same, with the cluster weights of the implicit-state groups (learn/clustering.py).
+
+The references are videos or track files (``--reference``, repeatable), clipped in a
+:class:`~cbil_taichi.video.reference.ReferenceScene`'s framing, which is also the camera the
+training school is filmed with. Only the training time block of each reference (the first 80 %
+of its frames; ``ReferenceWindows``) enters the discriminator; the run records which source
+frames each block covers, and the held-out block is what `benchmarks/zebrafish_imitation.py`
+evaluates against. Reference transitions are pairs of consecutive non-overlapping T-frame clips
+of one block, taken at every start frame (stride 1), so a short recording still gives hundreds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from .clustering import ImplicitStateClusters
+from .discriminator import DiscriminatorConfig, DiscriminatorLearner
+from .style import StyleReward
+
+METHODS = ("task", "cbil", "amp")
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def default_mvae_path() -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("cbil_taichi.priors").joinpath("mvae.npz")))
+
+
+def load_frozen_mvae(path: str | Path | None):
+    """The MVAE (eval mode, no gradients) and its path; UserError for a missing or broken file."""
+    from .checkpoint import load_mvae
+
+    path = Path(path) if path is not None else default_mvae_path()
+    if not path.is_file():
+        raise UserError(f"--mvae {path} does not exist; pass a model written by `cbil train-mvae`")
+    model, _ = load_mvae(path)
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model, path
+
+
+def reference_transitions(path: str | Path, scene, mvae, split: int | None = None) -> tuple[np.ndarray, dict]:
+    """Transitions (z_t, z_t+T) [P, 2 * latent] of one reference in ``scene`` (``split``: TRAIN, TEST
+    or None for both) and a JSON description of its time blocks."""
+    from ..video.clips import TEST, TRAIN
+    from ..video.reference import reference_windows
+
+    t = mvae.config.clip_shape[0]
+    windows = reference_windows(path, scene, T=t, stride=1, clip_shape=tuple(mvae.config.clip_shape))
+    clips = windows.clips
+    if not clips.clips.any():
+        raise UserError(f"reference {path}: no fish in any clip; check that it is the scene '{scene.name}''s recording")
+    pairs = windows.consecutive_pairs()
+    if len(pairs) == 0:
+        raise UserError(f"reference {path}: too short for two consecutive {t}-frame clips in one time block")
+    if split is not None:
+        pairs = pairs[clips.split[pairs[:, 0]] == split]
+    z = mvae.encode(clips.clips.astype(np.float32))
+    trans = np.concatenate([z[pairs[:, 0]], z[pairs[:, 1]]], axis=1).astype(np.float32)
+    blocks = {}
+    test_starts = windows.source_starts[clips.split == TEST]
+    boundary = int(test_starts.min()) if len(test_starts) else int(len(windows.frames))
+    if (clips.split == TRAIN).any():
+        blocks["train_source_frames"] = [int(windows.source_starts[clips.split == TRAIN].min()), boundary]
+    if len(test_starts):
+        blocks["test_source_frames"] = [boundary, int(len(windows.frames))]
+    info = {"path": str(path), "sha256": file_sha256(path), "kind": windows.kind, "fps": windows.fps,
+            "source_frames": int(len(windows.frames)), **blocks}
+    return trans, info
+
+
+@dataclasses.dataclass
+class Imitation:
+    """What a cbil / amp run adds to PPO: the reference, its clusters, D and the style reward."""
+
+    method: str
+    reference: np.ndarray
+    clusters: ImplicitStateClusters | None
+    learner: DiscriminatorLearner
+    style: StyleReward
+    references: list
+    mvae_path: str
+    mvae_sha256: str
+
+    def summary(self) -> dict:
+        """JSON metadata for run.json's sidecar and the exported prior."""
+        out = {"method": self.method, "references": self.references, "reference_transitions": len(self.reference),
+               "mvae": {"path": self.mvae_path, "sha256": self.mvae_sha256},
+               "discriminator": dataclasses.asdict(self.learner.cfg)}
+        if self.clusters is not None:
+            out["clusters"] = {**self.clusters.summary(),
+                               "centres": np.round(self.clusters.centres, 5).tolist()}
+        return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Reference transitions and clusters (saved beside the run as reference.npz)."""
+        out = {"reference": self.reference}
+        if self.clusters is not None:
+            out.update({f"clusters.{k}": v for k, v in self.clusters.arrays().items()})
+        return out
+
+
+def build_imitation(method: str, references: list[str], scene, num_envs: int, agents_per_env: int,
+                    mvae_path: str | None = None, disc: dict | None = None, seed: int = 0,
+                    saved: dict | None = None) -> Imitation:
+    """Encode the references' training blocks, cluster them (cbil), and make D and the style reward.
+
+    ``saved`` (arrays of :meth:`Imitation.arrays`) reuses a run's stored reference and clusters on
+    --resume instead of recomputing them."""
+    if method not in ("cbil", "amp"):
+        raise ValueError(f"method must be cbil or amp for imitation, got {method!r}")
+    if not references:
+        raise UserError(f"--method {method} learns from reference videos: pass --reference VIDEO_OR_TRACKS")
+    from ..video.clips import TRAIN
+    from ..video.reference import make_scene_renderer
+
+    mvae, path = load_frozen_mvae(mvae_path)
+    infos, parts = [], []
+    for ref in references:
+        trans, info = reference_transitions(ref, scene, mvae, split=TRAIN)
+        parts.append(trans)
+        infos.append(info)
+    if saved is not None:
+        reference = np.asarray(saved["reference"], np.float32)
+    else:
+        reference = np.concatenate(parts)
+    if len(reference) < 8:
+        raise UserError(f"the references give only {len(reference)} training transitions; give longer recordings")
+    clusters = None
+    if method == "cbil":
+        if saved is not None and "clusters.centres" in saved:
+            clusters = ImplicitStateClusters.from_arrays({k[len("clusters."):]: v for k, v in saved.items()
+                                                          if k.startswith("clusters.")})
+        else:
+            clusters = ImplicitStateClusters.fit(reference, seed=seed)
+    try:
+        cfg = DiscriminatorConfig(**(disc or {}))
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"--disc-params: {exc}") from None
+    learner = DiscriminatorLearner(reference, cfg, seed=seed)
+    renderer = make_scene_renderer(scene, num_envs, agents_per_env)
+    style = StyleReward(mvae, learner, renderer, num_envs, agents_per_env, clusters=clusters,
+                        frames=mvae.config.clip_shape[0])
+    return Imitation(method, reference, clusters, learner, style, infos, str(path), file_sha256(path))
