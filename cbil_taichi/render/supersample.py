@@ -152,6 +152,17 @@ class SupersampledRenderer(SilhouetteRenderer):
                 b0 = w0.dot(up) + self._cam[18] / self._cam[16]
                 if (c - self._cam3(3)).dot(fwd) + rb > 0:
                     g = self.grow_px
+                    # the pixels the ellipse's own bounding box (grown by g) touches
+                    det = ti.max(m00 * m11 - m01 * m01, 1e-30)
+                    half_u = ti.sqrt(ti.max(m11 / det, 0.0)) * self._cam[15] + g
+                    half_v = ti.sqrt(ti.max(m00 / det, 0.0)) * self._cam[16] + g
+                    cu = -a0 * self._cam[15]
+                    cv = b0 * self._cam[16]
+                    w_px, h_px = ti.cast(self._cam[1], ti.i32), ti.cast(self._cam[2], ti.i32)
+                    u0 = ti.max(ti.cast(ti.floor(ti.max(cu - half_u, -1.0)), ti.i32), 0)
+                    u1 = ti.min(ti.cast(ti.floor(ti.min(cu + half_u, self._cam[1] + 1.0)), ti.i32), w_px - 1)
+                    v0 = ti.max(ti.cast(ti.floor(ti.max(cv - half_v, -1.0)), ti.i32), 0)
+                    v1 = ti.min(ti.cast(ti.floor(ti.min(cv + half_v, self._cam[2] + 1.0)), ti.i32), h_px - 1)
                     for v in range(v0, v1 + 1):
                         for u in range(u0, u1 + 1):
                             a_lo = a0 + (ti.cast(u, ti.f32) - g) / self._cam[15]
