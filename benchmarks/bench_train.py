@@ -1,12 +1,17 @@
 """Training and inference throughput on the same Taichi kernels.
 
     python benchmarks/bench_train.py [--envs 16] [--fish 50] [--updates 3] [--threads N]
+        [--style-envs 64]
 
 1. training: agent-steps/s of whole PPO iterations (simulation, observations, rewards, policy
    sampling and PPO updates together), next to the environment alone with random actions in the
    same run (the ratio says how much of the time learning takes), and the same for a residual
    policy (the rule controller's kernel runs every step for its base actions);
-2. inference: steps/s of a 10,000-agent animation-mode school driven by a policy (observation
+2. imitation: agent-steps/s of whole CBIL iterations in the zebrafish_tank scene (8 fish per
+   environment, as the recording): every step renders every environment, every 10 steps the
+   frozen MVAE encodes the finished clips and D scores them, D trains once per iteration; next
+   to task-only iterations ('--method task') of the same environments in the same run;
+3. inference: steps/s of a 10,000-agent animation-mode school driven by a policy (observation
    kernel, 4 x 128 policy forward pass, dynamics with collision resolution), plain and residual
    on the rule controller, next to the same school driven by the Boids rule controller.
 """
@@ -27,6 +32,7 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=3)
     ap.add_argument("--agents", type=int, default=10_000, help="inference school size")
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--style-envs", type=int, default=64, help="environments of the imitation measurement")
     args = ap.parse_args()
     init_taichi(threads=args.threads)
     if args.threads:
@@ -80,6 +86,12 @@ def main() -> None:
     import tempfile
     from pathlib import Path
 
+    style_rate, plain_rate, agents = imitation_rates(args)
+    print(f"imitation: zebrafish_tank scene, {args.style_envs} envs x 8 fish = {agents} agents")
+    print(f"  task only          {plain_rate:10,.0f} agent-steps/s")
+    print(f"  cbil (style)       {style_rate:10,.0f} agent-steps/s   ({style_rate / plain_rate:.2f} of task only; "
+          "render + encode + D)")
+
     with tempfile.TemporaryDirectory() as tmp:
         path = export_prior(Path(tmp) / "p.npz", ppo, None, {"task": "circling", "species": "tuna",
                                                              "obs_layout": OBS_LAYOUT,
@@ -114,6 +126,52 @@ def main() -> None:
     print(f"  policy, float32    {rates['policy_fp32']:10.1f} steps/s")
     print(f"  residual on rules  {rates['residual']:10.1f} steps/s   (precision auto)")
     print(f"  Boids rules        {rates['boids']:10.1f} steps/s   (policy / rules = {rates['policy'] / rates['boids']:.2f})")
+
+
+def imitation_rates(args):
+    """(cbil, task-only) agent-steps/s of whole PPO iterations in the zebrafish_tank scene."""
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    from cbil_taichi.config import TaskConfig
+    from cbil_taichi.learn.imitation import build_imitation
+    from cbil_taichi.learn.ppo import PPO, PPOConfig, rollout
+    from cbil_taichi.learn.trainer import TRAIN_PPO
+    from cbil_taichi.learn.vec_env import SchoolEnv
+    from cbil_taichi.video.reference import load_scene
+
+    scene = load_scene("zebrafish_tank")
+    real = Path(__file__).resolve().parents[2] / "shared" / "data" / "idtrackerai_zebrafish8" / \
+        "test_trajectories_idtrackerai.npy"
+    with tempfile.TemporaryDirectory() as tmp:
+        ref = real
+        if not real.is_file():  # synthetic fish milling in the tank, in the recording's pixels
+            t = np.arange(300)[:, None] / 30.0
+            ph = 2 * np.pi * np.arange(8)[None, :] / 8
+            pos = np.stack([490 + 300 * np.cos(t + ph), 470 + 300 * np.sin(t + ph)], axis=-1)
+            ref = Path(tmp) / "tracks.npy"
+            np.save(ref, {"trajectories": pos, "frames_per_second": 30.0, "body_length": 58.0}, allow_pickle=True)
+        imitation = build_imitation("cbil", [str(ref)], scene, args.style_envs, scene.fish)
+    rates = []
+    for style in (imitation.style, None):
+        env = SchoolEnv(scene.species_config, scene.cage, TaskConfig(name="none"), num_envs=args.style_envs,
+                        agents_per_env=scene.fish, style_reward=style)
+        ppo = PPO.for_env(env, PPOConfig(**TRAIN_PPO))
+        obs = env.reset(0)
+        obs = rollout(env, ppo, obs)
+        if style is not None:
+            style.update()
+        ppo.update()
+        t0 = time.perf_counter()
+        for _ in range(args.updates):
+            obs = rollout(env, ppo, obs).clone()
+            if style is not None:
+                style.update()
+            ppo.update()
+        rates.append(args.updates * ppo.cfg.num_steps * env.num_agents / (time.perf_counter() - t0))
+    return rates[0], rates[1], args.style_envs * scene.fish
 
 
 if __name__ == "__main__":

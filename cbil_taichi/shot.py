@@ -47,6 +47,11 @@ class ShotSettings:
     """Motion prior .npz for 'learned'; default: the shipped prior of the task."""
     cage: CageConfig = CageConfig()
     """The cage (the paper's 12 m x 12 m x 9 m sea cage by default)."""
+    scene: str | None = None
+    """A reference scene (built-in name such as 'zebrafish_tank', or a .toml): a lab tank filmed
+    like its recording. It sets the species and the cage (``species`` and ``cage`` are then
+    ignored), and the rule controllers measure their wall distances in the species' body lengths
+    (their defaults are tuned on 1 m tuna), so that they see the tank as a tuna sees its cage."""
     start: str = "shot"
     """Initial layout: 'shot' starts a circling school (any controller but boids) already swimming
     round the cage, every other shot with random headings; 'training' starts as the priors were
@@ -58,9 +63,13 @@ class ShotSettings:
     """Optional PNG with a top and a side view of the last frame and the fish's trails."""
 
 
-def shipped_prior(task: str) -> Path:
-    """Path of the prior shipped for ``task`` in cbil_taichi/priors/."""
-    path = Path(str(resources.files("cbil_taichi.priors").joinpath(f"{task}.npz")))
+def shipped_prior(task: str, species: str | None = None) -> Path:
+    """Path of the prior shipped for ``task`` in cbil_taichi/priors/: ``<species>_<task>.npz`` when
+    there is one (the zebrafish prior learned from video is ``zebrafish_none.npz``), else ``<task>.npz``."""
+    folder = resources.files("cbil_taichi.priors")
+    path = Path(str(folder.joinpath(f"{task}.npz")))
+    if species is not None and Path(str(folder.joinpath(f"{species}_{task}.npz"))).is_file():
+        path = Path(str(folder.joinpath(f"{species}_{task}.npz")))
     if not path.is_file():
         raise UserError(f"no shipped motion prior for {task} ({path}); train one with "
                         f"`cbil train --task {task} --out runs/{task}` and pass --prior, or use --controller rules")
@@ -74,13 +83,27 @@ def build_controller(settings: ShotSettings, task: TaskConfig, prior):
     from .controllers.learned import LearnedController
     from .controllers.task_rules import GoalRuleController
 
+    from .controllers.boids import BoidsParams
+    from .controllers.task_rules import GoalRuleParams
+
+    scale = 1.0
+    if settings.scene is not None:  # distances in the species' body lengths (module docstring)
+        scale = float(_scene(settings).species_config.body_length)
     if settings.controller == "learned":
         return LearnedController(prior, task, seed=settings.seed)
     if settings.controller == "boids":
-        return BoidsController()
+        return BoidsController(BoidsParams(wall_look=BoidsParams().wall_look * scale))
     if task.name == "circling":
-        return CirclingController(CirclingParams(direction=settings.direction, target_speed=settings.target_speed))
-    return _TaskRules(task, settings.seed, GoalRuleController)
+        return CirclingController(CirclingParams(direction=settings.direction, target_speed=settings.target_speed,
+                                                 wall_look=CirclingParams().wall_look * scale))
+    rules = GoalRuleParams(wall_look=GoalRuleParams().wall_look * scale)
+    return _TaskRules(task, settings.seed, lambda tasks: GoalRuleController(tasks, rules))
+
+
+def _scene(settings: ShotSettings):
+    from .video.reference import load_scene
+
+    return load_scene(settings.scene)
 
 
 class _TaskRules:
@@ -146,7 +169,7 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     if settings.preview is not None:
         from .exporters.preview import write_preview_png
 
-        cage = settings.cage
+        cage = _scene(settings).cage if settings.scene is not None else settings.cage
         written.append(write_preview_png(settings.preview, cache, cage.half_extents, cage.shape == "cylinder"))
     t2 = time.perf_counter()
     log(f"simulated {settings.fish} {species.name} {task.name} for {settings.seconds:g} s "
@@ -176,6 +199,9 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         raise UserError(f"unknown task '{settings.task}'; choose one of {', '.join(TASKS)}")
     if settings.start not in STARTS:
         raise UserError(f"unknown start '{settings.start}'; choose one of {', '.join(STARTS)}")
+    if settings.scene is not None:
+        scene = _scene(settings)
+        settings = dataclasses.replace(settings, species=scene.species, cage=scene.cage)
     species = load_species(settings.species)
     task = TaskConfig(name=settings.task, direction=settings.direction,
                       min_target_speed=settings.target_speed, max_target_speed=settings.target_speed).validate()
@@ -184,7 +210,7 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         from .learn.prior import load_prior
         from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
-        prior = load_prior(settings.prior or shipped_prior(settings.task))
+        prior = load_prior(settings.prior or shipped_prior(settings.task, species.name))
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
     settings.cage.validate()
     SimConfig(num_agents=settings.fish, seed=settings.seed).validate()
@@ -198,8 +224,9 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     from .sim.school import School
 
     init_taichi()
+    cage = _scene(settings).cage if settings.scene is not None else settings.cage
     sim = SimConfig(num_agents=settings.fish, seed=settings.seed)
-    school = School(species, settings.cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
+    school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
     if settings.start == "training":
         from .learn.vec_env import HEADING_SPREAD_DEG
 

@@ -78,3 +78,16 @@ def test_learned_prior_circles_300_fish_in_the_commanded_direction(tmp_path, ccw
     fraction = np.mean(np.sign(lz.sum(axis=0)) == (1 if ccw else -1))
     assert fraction >= 0.9, f"{fraction:.0%} circle the commanded way"
     assert np.all(np.hypot(p[..., 0], p[..., 2]) < 6.0) and np.all((p[..., 1] < 0) & (p[..., 1] > -9.0))
+
+
+@pytest.mark.parametrize("controller", ["rules", "boids"])
+def test_zebrafish_tank_rule_controllers_stay_in_the_tank(tmp_path, controller):
+    out = tmp_path / "zebrafish.usda"
+    proc = run("zebrafish_tank.py", out, "--controller", controller, "--seconds", "1")
+    assert "8 zebrafish" in proc.stdout
+    stage = Usd.Stage.Open(str(out))
+    assert sum(p.IsA(UsdSkel.Root) for p in stage.Traverse()) == 8
+    from test_tuna_circle_example import fish_tracks
+
+    p = fish_tracks(stage)
+    assert np.all(np.abs(p[..., 0]) < 0.30) and np.all(np.abs(p[..., 2]) < 0.30)   # the 0.58 m tank

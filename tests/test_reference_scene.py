@@ -258,3 +258,26 @@ def test_bad_references(tmp_path, scene):
     with pytest.raises(UserError, match=r"\(10, 64, 64\).*\(8, 32, 32\)"):
         reference_clips(inside, scene, clip_shape=(8, 32, 32))
     assert reference_clips(inside, scene, clip_shape=(10, 64, 64)).num_clips >= 1
+
+
+def test_symmetric_copies_map_the_square_tank_onto_itself():
+    """The zebrafish tank is square: its 8 symmetries (flips and quarter turns about the tank's centre)
+    move a fish pixel to 8 different places and leave the tank's box where it is."""
+    from cbil_taichi.video.reference import load_scene, symmetric_copies
+
+    scene = load_scene("zebrafish_tank")
+    assert scene.symmetry == "d4"
+    clip = np.zeros((1, 1, 64, 64), bool)
+    clip[0, 0, 10, 20] = True
+    copies = symmetric_copies(clip, scene)
+    assert len(copies) == 8 and np.array_equal(copies[0], clip)
+    assert len({tuple(np.argwhere(c[0, 0])[0]) for c in copies}) == 8
+    u0, v0, u1, v1 = scene.tank_image_box
+    box = np.zeros((1, 1, 64, 64), bool)
+    box[0, 0, int(np.ceil(v0)):int(v1), int(np.ceil(u0)):int(u1)] = True
+    assert all(np.array_equal(c, box) for c in symmetric_copies(box, scene))
+    import dataclasses
+
+    assert len(symmetric_copies(clip, dataclasses.replace(scene, symmetry="none"))) == 1
+    with pytest.raises(ValueError, match="symmetry"):
+        dataclasses.replace(scene, symmetry="spin")

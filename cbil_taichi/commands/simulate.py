@@ -9,8 +9,10 @@ from ..shot import CONTROLLERS, STARTS, ShotSettings, run_shot
 HELP = "simulate a school and write it to USD"
 
 
-def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: int = 100) -> None:
-    """The shot options; ``task`` fixes the behaviour (the examples), None adds --task."""
+def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: int = 100,
+                  scene: str | None = None) -> None:
+    """The shot options; ``task`` fixes the behaviour (the examples), None adds --task; ``scene``
+    fixes a reference scene (species and tank; no --species then)."""
     parser.add_argument("--out", required=True, help="USD file to write: .usda (text) or .usdc (binary)")
     parser.add_argument("--fish", type=positive_int, default=fish, help=f"number of fish (default {fish})")
     parser.add_argument("--seconds", type=positive_float, default=10.0, help="shot length (default 10)")
@@ -23,8 +25,12 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
         parser.add_argument("--ccw", action="store_true", help="circle counterclockwise seen from above")
         parser.add_argument("--speed", type=positive_float, default=1.1,
                             help="circling speed v*, m/s (default 1.1; the paper's range is 0.8 to 1.5)")
-    parser.add_argument("--species", default=species, help=f"built-in species name or a species .toml "
-                                                            f"(default {species})")
+    parser.set_defaults(scene=scene)
+    if scene is None:
+        parser.add_argument("--species", default=species, help=f"built-in species name or a species .toml "
+                                                                f"(default {species})")
+    else:
+        parser.set_defaults(species=species)
     parser.add_argument("--controller", choices=CONTROLLERS, default="learned",
                         help="'learned': the shipped motion prior (default); 'rules': the rule controller; "
                              "'boids': plain flocking")
@@ -40,6 +46,6 @@ def run(args) -> int:
         out=Path(args.out), fish=args.fish, seconds=args.seconds, fps=args.fps, seed=args.seed,
         task=args.task, direction="counterclockwise" if getattr(args, "ccw", False) else "clockwise",
         target_speed=getattr(args, "speed", 1.1), species=args.species, controller=args.controller,
-        prior=None if args.prior is None else Path(args.prior), start=args.start,
+        prior=None if args.prior is None else Path(args.prior), start=args.start, scene=args.scene,
         preview=None if args.preview is None else Path(args.preview)))
     return 0

@@ -13,7 +13,9 @@ training school is filmed with. Only the training time block of each reference (
 of its frames; ``ReferenceWindows``) enters the discriminator; the run records which source
 frames each block covers, and the held-out block is what `benchmarks/zebrafish_imitation.py`
 evaluates against. Reference transitions are pairs of consecutive non-overlapping T-frame clips
-of one block, taken at every start frame (stride 1), so a short recording still gives hundreds.
+of one block, taken at every start frame (stride 1), so a short recording still gives hundreds,
+under each of the tank's symmetries that the scene allows (``ReferenceScene.symmetry``: a square
+tank's mirror images and quarter turns, about the tank's centre).
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ def reference_transitions(path: str | Path, scene, mvae, split: int | None = Non
     """Transitions (z_t, z_t+T) [P, 2 * latent] of one reference in ``scene`` (``split``: TRAIN, TEST
     or None for both) and a JSON description of its time blocks."""
     from ..video.clips import TEST, TRAIN
-    from ..video.reference import reference_windows
+    from ..video.reference import reference_windows, symmetric_copies
 
     t = mvae.config.clip_shape[0]
     windows = reference_windows(path, scene, T=t, stride=1, clip_shape=tuple(mvae.config.clip_shape))
@@ -75,8 +77,14 @@ def reference_transitions(path: str | Path, scene, mvae, split: int | None = Non
         raise UserError(f"reference {path}: too short for two consecutive {t}-frame clips in one time block")
     if split is not None:
         pairs = pairs[clips.split[pairs[:, 0]] == split]
-    z = mvae.encode(clips.clips.astype(np.float32))
-    trans = np.concatenate([z[pairs[:, 0]], z[pairs[:, 1]]], axis=1).astype(np.float32)
+    used = np.unique(pairs)
+    parts = []
+    copies = symmetric_copies(clips.clips[used], scene)  # the tank's symmetries (scene.symmetry)
+    for copy in copies:
+        z = np.zeros((clips.num_clips, mvae.config.latent_dim), np.float32)
+        z[used] = mvae.encode(copy.astype(np.float32))
+        parts.append(np.concatenate([z[pairs[:, 0]], z[pairs[:, 1]]], axis=1))
+    trans = np.concatenate(parts).astype(np.float32)
     blocks = {}
     test_starts = windows.source_starts[clips.split == TEST]
     boundary = int(test_starts.min()) if len(test_starts) else int(len(windows.frames))
@@ -85,7 +93,8 @@ def reference_transitions(path: str | Path, scene, mvae, split: int | None = Non
     if len(test_starts):
         blocks["test_source_frames"] = [boundary, int(len(windows.frames))]
     info = {"path": str(path), "sha256": file_sha256(path), "kind": windows.kind, "fps": windows.fps,
-            "source_frames": int(len(windows.frames)), **blocks}
+            "source_frames": int(len(windows.frames)), **blocks, "symmetry": scene.symmetry,
+            "symmetric_copies": len(copies)}
     return trans, info
 
 

@@ -123,12 +123,14 @@ class StyleReward:
 
     def update(self) -> dict[str, float]:
         """Train D on the transitions seen since the last call (inside the PPO iteration); returns
-        disc_* metrics and style_reward (the mean scaled reward of those transitions)."""
+        disc_* metrics, style_reward and style_reward_std (the mean and spread of the scaled reward of
+        those transitions: a spread near 0 means the reward tells the policy nothing)."""
         recent = np.concatenate(self.pending) if self.pending else np.zeros((0, self.learner.reference.shape[1]),
                                                                            np.float32)
         scores = np.concatenate(self.scores) if self.scores else np.zeros(0)
         self.pending, self.scores = [], []
         metrics = self.learner.update(recent)
         metrics["style_reward"] = float(scores.mean()) if len(scores) else float("nan")
+        metrics["style_reward_std"] = float(scores.std()) if len(scores) else float("nan")
         metrics["style_transitions"] = float(len(recent))
         return metrics

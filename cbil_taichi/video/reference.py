@@ -68,6 +68,7 @@ from .windows import TARGET_FPS, resample_indices, split_windows
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".gif", ".mov", ".mkv", ".m4v", ".webm")
 TRACK_SUFFIXES = (".npy", ".csv", ".mat")
+SYMMETRIES = ("none", "mirror", "d4")
 CAGE_TOLERANCE = 0.05
 """Largest relative difference allowed between the cage's size in body lengths and the tank's in tank_px."""
 BACKGROUND_FRAMES = 50
@@ -108,11 +109,19 @@ class ReferenceScene:
     rig: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     """Overrides of the species' rig (FishRigParams fields) for the silhouettes of this scene only: the
     look of the segmented blobs, not anatomy (the species' rig stays what the USD export uses)."""
+    symmetry: str = "none"
+    """The tank's symmetries that imitation may apply to reference clips (about the tank's centre):
+    'none', 'mirror' (left-right and up-down flips) or 'd4' (a square tank: flips and quarter turns).
+    A school swimming in one corner of a square tank is as real in any other: a short recording
+    whose fish kept to one part of the tank then does not teach a prior that part."""
     description: str = ""
 
     def __post_init__(self):
         def bad(field: str, why: str):
             raise ValueError(f"scene '{self.name}': {field} = {getattr(self, field)!r} {why}")
+
+        if self.symmetry not in SYMMETRIES:
+            bad("symmetry", f"must be one of {', '.join(SYMMETRIES)}")
 
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"scene name must be a non-empty string, got {self.name!r}")
@@ -189,7 +198,7 @@ class ReferenceScene:
     def __hash__(self):
         return hash((self.name, self.species, self.cage, self.fish, self.frame_size, self.tank_px,
                      self.body_length_px, self.res, self.supersample, self.grow_px, self.min_width_px,
-                     tuple(sorted(self.rig.items()))))
+                     tuple(sorted(self.rig.items())), self.symmetry))
 
     @property
     def metres_per_px(self) -> float:
@@ -502,6 +511,49 @@ def reference_clips(path: str | os.PathLike, scene: ReferenceScene, T: int = 10,
                     clip_shape: tuple[int, int, int] | None = None, max_frames: int | None = None) -> ClipSet:
     """The :class:`ClipSet` of :func:`reference_windows` (use that for each clip's start frame)."""
     return reference_windows(path, scene, T, stride, test_fraction, fps, clip_shape, max_frames).clips
+
+
+def symmetric_copies(clips: np.ndarray, scene: ReferenceScene) -> list[np.ndarray]:
+    """The clips [N, T, H, W] under each of the scene's tank symmetries (identity first), mapped about
+    the tank's centre in the clip; a transform that would not map pixels onto pixels (a centre off the
+    half-pixel grid) or, for quarter turns, a tank that is not square in the clip, is left out."""
+    clips = np.asarray(clips, bool)
+    out = [clips]
+    if scene.symmetry == "none":
+        return out
+    u0, v0, u1, v1 = scene.tank_image_box
+    cu, cv = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
+    h, w = clips.shape[-2:]
+    ok_u, ok_v = abs(2 * cu - round(2 * cu)) < 0.1, abs(2 * cv - round(2 * cv)) < 0.1
+
+    def moved(a, rows, cols):
+        """a[..., rows[i], cols[j]] where the source index is inside the clip, background elsewhere."""
+        r_ok, c_ok = (rows >= 0) & (rows < h), (cols >= 0) & (cols < w)
+        res = np.zeros_like(a)
+        res[..., r_ok[:, None] & c_ok[None, :]] = a[..., np.clip(rows, 0, h - 1)[:, None],
+                                                     np.clip(cols, 0, w - 1)[None, :]][..., r_ok[:, None] & c_ok[None, :]]
+        return res
+
+    i, j = np.arange(h), np.arange(w)
+    flip_cols = int(round(2 * cu)) - 1 - j      # u -> 2 cu - u
+    flip_rows = int(round(2 * cv)) - 1 - i
+    if ok_u:
+        out.append(moved(clips, i, flip_cols))
+    if ok_v:
+        out.append(moved(clips, flip_rows, j))
+    if ok_u and ok_v:
+        out.append(moved(clips, flip_rows, flip_cols))
+    square = abs((u1 - u0) - (v1 - v0)) < 0.05 * (u1 - u0)
+    if scene.symmetry == "d4" and square and ok_u and ok_v and abs(cu - cv - round(cu - cv)) < 0.1:
+        # the transpose about the centre: (u, v) -> (cu + (v - cv), cv + (u - cu)), then its flips
+        d = int(round(cu - cv))
+        t = np.zeros_like(clips)
+        rr, cc = np.meshgrid(i, j, indexing="ij")
+        sr, sc = cc - d, rr + d                  # output pixel (r, c) reads input (c - d, r + d)
+        okm = (sr >= 0) & (sr < h) & (sc >= 0) & (sc < w)
+        t[..., okm] = clips[..., sr[okm], sc[okm]]
+        out += [t, moved(t, i, flip_cols), moved(t, flip_rows, j), moved(t, flip_rows, flip_cols)]
+    return out
 
 
 # ------------------------------------------------------------------------ scene files

@@ -1,0 +1,170 @@
+"""How close do learned priors and rule controllers swim to real zebrafish? Held-out comparison.
+
+    python benchmarks/zebrafish_imitation.py [--prior cbil=cbil_taichi/priors/zebrafish.npz ...]
+        [--episodes 8] [--seconds 20] [--seed 0] [--json out.json]
+
+Reference: idtracker.ai's test_B recording (8 adult zebrafish; video and tracks of the same
+frames, ../shared/data/idtrackerai_zebrafish8), in the `zebrafish_tank` scene. Only its held-out
+time block (the last 20 % of its frames, which no training run sees) is compared with.
+
+Each controller drives ``--episodes`` schools of 8 fish in the scene's tank (animation mode, as a
+shot; random layout, headings within +-45 degrees of one direction, the training start), for
+``--seconds`` after a 3 s settling period. From the positions: polarisation, milling, nearest-
+neighbour distance, speed and turning rate (cbil_taichi.metrics.collective), each as a JS
+divergence of its distribution to the held-out real tracks' (bins fixed by the reference). From the
+scene renderer's clips: the JS divergence of the MVAE latents to the held-out video clips' and the
+Frechet distance between them. Rule controllers' distances given in metres (tuned on 1 m tuna) are
+scaled by the species' body length, so that they see the small tank as a tuna sees its cage.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "idtrackerai_zebrafish8"
+STATS = ("polarisation", "milling", "nearest_neighbour_distance", "speed", "turning_rate")
+SHORT = {"polarisation": "polar.", "milling": "milling", "nearest_neighbour_distance": "NND",
+         "speed": "speed", "turning_rate": "turning"}
+VIDEO_FPS = 28.07  # test_B.avi; its tracks file says 28
+
+
+def reference_data(scene, mvae, video: Path, tracks: Path):
+    """Held-out real statistics (samples) and latents of the held-out video clips."""
+    from cbil_taichi.metrics import collective_statistics
+    from cbil_taichi.video.clips import TEST
+    from cbil_taichi.video.reference import reference_windows
+    from cbil_taichi.video.tracks import load_tracks
+
+    windows = reference_windows(video, scene, T=10, stride=1)
+    test = windows.clips.split == TEST
+    boundary = int(windows.source_starts[test].min())
+    z = mvae.encode(windows.clips.clips[test].astype(np.float32))
+    tr = load_tracks(tracks)
+    held = tr.positions[boundary:]
+    stats = collective_statistics(held, VIDEO_FPS, scene.body_length_px)
+    return stats, z, boundary, len(tr.positions)
+
+
+def controllers(species, priors: dict):
+    """name -> factory() of an unbound controller for the zebrafish scene."""
+    from cbil_taichi.config import TaskConfig
+    from cbil_taichi.controllers.boids import BoidsController, BoidsParams
+    from cbil_taichi.controllers.learned import LearnedController
+    from cbil_taichi.controllers.random_walk import RandomWalkController
+    from cbil_taichi.controllers.task_rules import GoalRuleParams
+    from cbil_taichi.learn.prior import load_prior
+    from cbil_taichi.shot import _TaskRules
+    from cbil_taichi.controllers.task_rules import GoalRuleController
+
+    bl = float(species.body_length)
+    task = TaskConfig(name="none")
+    out = {}
+    for name, path in priors.items():
+        prior = load_prior(path)
+        out[name] = lambda prior=prior: LearnedController(prior, task, precision="float32")
+    out["boids"] = lambda: BoidsController(BoidsParams(wall_look=BoidsParams().wall_look * bl))
+    rules = GoalRuleParams(wall_look=GoalRuleParams().wall_look * bl)
+    out["rules"] = lambda: _TaskRules(task, 0, lambda tasks: GoalRuleController(tasks, rules))
+    out["random walk"] = lambda: RandomWalkController(seed=0, wall_look=1.5 * bl)
+    return out
+
+
+def simulate(scene, factory, episodes: int, seconds: float, seed: int, settle_s: float = 3.0):
+    """Positions [E, F, N, 3] and clips [E * C, 10, H, W] of one controller in the scene."""
+    from cbil_taichi.config import SimConfig
+    from cbil_taichi.sim.school import School
+    from cbil_taichi.video.reference import make_scene_renderer
+
+    school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=episodes,
+                                                                seed=seed, mode="animation"))
+    school.reset(seed, heading="spread", spread_deg=45.0)
+    ctrl = factory()
+    ctrl.bind(school)
+    renderer = make_scene_renderer(scene, episodes, scene.fish)
+    for _ in range(int(round(settle_s / school.dt))):
+        school.step(ctrl.act(school))
+        renderer.render_school(school)
+    steps = int(round(seconds / school.dt)) // 10 * 10
+    pos = np.zeros((steps, episodes * scene.fish, 3), np.float32)
+    frames = np.zeros((steps, episodes, scene.res, scene.res), bool)
+    for t in range(steps):
+        school.step(ctrl.act(school))
+        pos[t] = school.pos.to_numpy()
+        frames[t] = renderer.render_school(school)
+    pos = pos.reshape(steps, episodes, scene.fish, 3).transpose(1, 0, 2, 3)
+    clips = frames.reshape(steps // 10, 10, episodes, scene.res, scene.res).transpose(2, 0, 1, 3, 4)
+    return pos, clips.reshape(-1, 10, scene.res, scene.res)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--prior", action="append", default=[], metavar="NAME=PATH",
+                    help="a learned prior to compare (repeatable), e.g. cbil=cbil_taichi/priors/zebrafish.npz")
+    ap.add_argument("--episodes", type=int, default=8)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mvae", default=None)
+    ap.add_argument("--json", default=None, help="also write the results here")
+    args = ap.parse_args()
+    if not DATA.is_dir():
+        print(f"error: {DATA} not found: this benchmark needs the idtracker.ai zebrafish recording", file=sys.stderr)
+        return 2
+    from cbil_taichi.learn.imitation import load_frozen_mvae
+    from cbil_taichi.metrics import collective_statistics, compare_collective, frechet_distance, js_divergence
+    from cbil_taichi.runtime import init_taichi
+    from cbil_taichi.video.reference import load_scene
+
+    init_taichi()
+    priors = {}
+    for item in args.prior:
+        name, _, path = item.partition("=")
+        if not path:
+            print(f"error: --prior {item}: give NAME=PATH", file=sys.stderr)
+            return 2
+        priors[name] = path
+    scene = load_scene("zebrafish_tank")
+    mvae, _ = load_frozen_mvae(args.mvae)
+    t0 = time.perf_counter()
+    ref_stats, ref_z, boundary, total = reference_data(scene, mvae, DATA / "test_B.avi",
+                                                       DATA / "test_trajectories_idtrackerai.npy")
+    print(f"reference: test_B held-out frames {boundary}-{total} ({len(ref_z)} clips)")
+    results = {}
+    bl = float(scene.species_config.body_length)
+    for name, factory in controllers(scene.species_config, priors).items():
+        pos, clips = simulate(scene, factory, args.episodes, args.seconds, args.seed)
+        samples = {k: [] for k in STATS}
+        for e in range(len(pos)):
+            for k, v in collective_statistics(pos[e], 30.0, bl).items():
+                samples[k].append(v)
+        gen = {k: np.concatenate(v) for k, v in samples.items()}
+        js = compare_collective(gen, ref_stats)
+        z = mvae.encode(clips.astype(np.float32))
+        results[name] = {**{k: float(js[k]) for k in STATS}, "mean": float(np.mean([js[k] for k in STATS])),
+                         "latent_js": float(js_divergence(z, ref_z, seed=0)),
+                         "frechet": float(frechet_distance(z, ref_z)),
+                         "median": {k: float(np.nanmedian(gen[k])) for k in STATS}}
+    results["real (held-out)"] = {"median": {k: float(np.nanmedian(ref_stats[k])) for k in STATS}}
+    header = "| controller | " + " | ".join(SHORT[k] for k in STATS) + " | mean of 5 | latent JS | Frechet |"
+    print(header)
+    print("|" + "---|" * (len(STATS) + 4))
+    for name, r in results.items():
+        if "mean" not in r:
+            continue
+        print(f"| {name} | " + " | ".join(f"{r[k]:.3f}" for k in STATS)
+              + f" | {r['mean']:.3f} | {r['latent_js']:.3f} | {r['frechet']:.1f} |")
+    print("\nmedians (polarisation, milling, NND body lengths, speed BL/s, turning rad/s):")
+    for name, r in results.items():
+        print(f"  {name:>16}: " + ", ".join(f"{r['median'][k]:.3f}" for k in STATS))
+    print(f"({time.perf_counter() - t0:.0f} s)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
