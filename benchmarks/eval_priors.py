@@ -1,4 +1,4 @@
-"""The README's table: every shipped motion prior against the rule controller and Boids on its task.
+"""The priors table (README, docs/priors.md): every shipped motion prior against the rule controller and Boids on its task.
 
     python benchmarks/eval_priors.py [--episodes 10] [--seed 0] [--tasks T ...] [--precision bfloat16] [--priors-only]
 

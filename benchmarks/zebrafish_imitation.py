@@ -1,6 +1,6 @@
 """How close do learned priors and rule controllers swim to real zebrafish? Held-out comparison.
 
-    python benchmarks/zebrafish_imitation.py [--prior cbil=cbil_taichi/priors/zebrafish.npz ...]
+    python benchmarks/zebrafish_imitation.py [--prior cbil=cbil_taichi/priors/zebrafish_none.npz ...]
         [--episodes 8] [--seconds 20] [--seed 0] [--json out.json]
 
 Reference: idtracker.ai's test_B recording (8 adult zebrafish; video and tracks of the same
@@ -12,8 +12,11 @@ shot; random layout, headings within +-45 degrees of one direction, the training
 ``--seconds`` after a 3 s settling period. From the positions: polarisation, milling, nearest-
 neighbour distance, speed and turning rate (cbil_taichi.metrics.collective), each as a JS
 divergence of its distribution to the held-out real tracks' (bins fixed by the reference). From the
-scene renderer's clips: the JS divergence of the MVAE latents to the held-out video clips' and the
-Frechet distance between them. Rule controllers' distances given in metres (tuned on 1 m tuna) are
+scene renderer's clips: the JS divergence of the MVAE latents to the held-out video clips' (with
+their copies under the tank's 8 symmetries, as training sees the references) and the Frechet
+distance between them; and the latent JS to the training block the priors imitated. The row "real,
+training block" compares the recording's own first 80 % with its last 20 %: the floor set by how
+much the fish changed their behaviour within these 18 seconds. Rule controllers' distances given in metres (tuned on 1 m tuna) are
 scaled by the species' body length, so that they see the small tank as a tuna sees its cage.
 """
 
@@ -34,20 +37,28 @@ VIDEO_FPS = 28.07  # test_B.avi; its tracks file says 28
 
 
 def reference_data(scene, mvae, video: Path, tracks: Path):
-    """Held-out real statistics (samples) and latents of the held-out video clips."""
+    """Held-out and training-block real statistics (samples), latents of the held-out and of the
+    training-block video clips, and the block boundary."""
     from cbil_taichi.metrics import collective_statistics
-    from cbil_taichi.video.clips import TEST
-    from cbil_taichi.video.reference import reference_windows
+    from cbil_taichi.video.clips import TEST, TRAIN
+    from cbil_taichi.video.reference import reference_windows, symmetric_copies
     from cbil_taichi.video.tracks import load_tracks
 
     windows = reference_windows(video, scene, T=10, stride=1)
     test = windows.clips.split == TEST
     boundary = int(windows.source_starts[test].min())
-    z = mvae.encode(windows.clips.clips[test].astype(np.float32))
+
+    def encode(clips):
+        # under the tank's symmetries, as training sees the references (a school in one corner of the
+        # square tank is as real in any other)
+        return mvae.encode(np.concatenate(symmetric_copies(clips, scene)).astype(np.float32))
+
+    z_test = encode(windows.clips.clips[test])
+    z_train = encode(windows.clips.clips[windows.clips.split == TRAIN][::3])
     tr = load_tracks(tracks)
-    held = tr.positions[boundary:]
-    stats = collective_statistics(held, VIDEO_FPS, scene.body_length_px)
-    return stats, z, boundary, len(tr.positions)
+    held = collective_statistics(tr.positions[boundary:], VIDEO_FPS, scene.body_length_px)
+    seen = collective_statistics(tr.positions[:boundary], VIDEO_FPS, scene.body_length_px)
+    return held, seen, z_test, z_train, boundary, len(tr.positions)
 
 
 def controllers(species, priors: dict):
@@ -130,9 +141,21 @@ def main() -> int:
     scene = load_scene("zebrafish_tank")
     mvae, _ = load_frozen_mvae(args.mvae)
     t0 = time.perf_counter()
-    ref_stats, ref_z, boundary, total = reference_data(scene, mvae, DATA / "test_B.avi",
-                                                       DATA / "test_trajectories_idtrackerai.npy")
-    print(f"reference: test_B held-out frames {boundary}-{total} ({len(ref_z)} clips)")
+    ref_stats, seen_stats, ref_z, train_z, boundary, total = reference_data(
+        scene, mvae, DATA / "test_B.avi", DATA / "test_trajectories_idtrackerai.npy")
+    print(f"reference: test_B held-out frames {boundary}-{total} ({len(ref_z)} clips with their mirror images "
+          f"and turns); training block 0-{boundary}")
+
+    def row(stats, z):
+        js = compare_collective(stats, ref_stats)
+        out = {k: float(js[k]) for k in STATS}
+        out["mean"] = float(np.mean([js[k] for k in STATS]))
+        out["latent_js"] = float(js_divergence(z, ref_z, seed=0))
+        out["latent_js_train"] = float(js_divergence(z, train_z, seed=0))
+        out["frechet"] = float(frechet_distance(z, ref_z))
+        out["median"] = {k: float(np.nanmedian(stats[k])) for k in STATS}
+        return out
+
     results = {}
     bl = float(scene.species_config.body_length)
     for name, factory in controllers(scene.species_config, priors).items():
@@ -141,22 +164,20 @@ def main() -> int:
         for e in range(len(pos)):
             for k, v in collective_statistics(pos[e], 30.0, bl).items():
                 samples[k].append(v)
-        gen = {k: np.concatenate(v) for k, v in samples.items()}
-        js = compare_collective(gen, ref_stats)
-        z = mvae.encode(clips.astype(np.float32))
-        results[name] = {**{k: float(js[k]) for k in STATS}, "mean": float(np.mean([js[k] for k in STATS])),
-                         "latent_js": float(js_divergence(z, ref_z, seed=0)),
-                         "frechet": float(frechet_distance(z, ref_z)),
-                         "median": {k: float(np.nanmedian(gen[k])) for k in STATS}}
+        results[name] = row({k: np.concatenate(v) for k, v in samples.items()},
+                            mvae.encode(clips.astype(np.float32)))
+    # the floor: the real fish's own training block against their held-out block
+    results["real, training block"] = {**row(seen_stats, train_z), "latent_js_train": 0.0}
     results["real (held-out)"] = {"median": {k: float(np.nanmedian(ref_stats[k])) for k in STATS}}
-    header = "| controller | " + " | ".join(SHORT[k] for k in STATS) + " | mean of 5 | latent JS | Frechet |"
+    header = ("| controller | " + " | ".join(SHORT[k] for k in STATS)
+              + " | mean of 5 | latent JS | latent JS to the training block | Frechet |")
     print(header)
-    print("|" + "---|" * (len(STATS) + 4))
+    print("|" + "---|" * (len(STATS) + 5))
     for name, r in results.items():
         if "mean" not in r:
             continue
         print(f"| {name} | " + " | ".join(f"{r[k]:.3f}" for k in STATS)
-              + f" | {r['mean']:.3f} | {r['latent_js']:.3f} | {r['frechet']:.1f} |")
+              + f" | {r['mean']:.3f} | {r['latent_js']:.3f} | {r['latent_js_train']:.3f} | {r['frechet']:.1f} |")
     print("\nmedians (polarisation, milling, NND body lengths, speed BL/s, turning rad/s):")
     for name, r in results.items():
         print(f"  {name:>16}: " + ", ".join(f"{r['median'][k]:.3f}" for k in STATS))

@@ -80,11 +80,12 @@ def test_learned_prior_circles_300_fish_in_the_commanded_direction(tmp_path, ccw
     assert np.all(np.hypot(p[..., 0], p[..., 2]) < 6.0) and np.all((p[..., 1] < 0) & (p[..., 1] > -9.0))
 
 
-@pytest.mark.parametrize("controller", ["rules", "boids"])
-def test_zebrafish_tank_rule_controllers_stay_in_the_tank(tmp_path, controller):
+@pytest.mark.parametrize("controller", ["learned", "rules", "boids"])
+def test_zebrafish_tank_controllers_stay_in_the_tank(tmp_path, controller):
+    """The zebrafish example with the prior learned from video (default) and the rule baselines."""
     out = tmp_path / "zebrafish.usda"
     proc = run("zebrafish_tank.py", out, "--controller", controller, "--seconds", "1")
-    assert "8 zebrafish" in proc.stdout
+    assert "8 zebrafish" in proc.stdout and f"{controller} controller" in proc.stdout
     stage = Usd.Stage.Open(str(out))
     assert sum(p.IsA(UsdSkel.Root) for p in stage.Traverse()) == 8
     from test_tuna_circle_example import fish_tracks

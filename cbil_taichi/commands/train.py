@@ -181,8 +181,12 @@ def run(args) -> int:
     out = export_prior(Path(args.out) / "prior.npz", trainer.ppo, None, meta)
     from ..learn.curves import plot_training_log
 
-    curve = plot_training_log(Path(args.out) / "log.csv", Path(args.out) / "training_curve.png",
-                              title=f"{args.task}, {species.name}")
+    keys = ("reward",) if args.task == "none" else ("task_return", "reward")
+    if args.method != "task":
+        keys += ("style_reward", "disc_acc_policy")
+    curve = plot_training_log(Path(args.out) / "log.csv", Path(args.out) / "training_curve.png", keys=keys,
+                              target=None if args.task == "none" else 0.9,
+                              title=f"{args.method}, {args.task}, {species.name}")
     print(f"trained {args.task} for {trainer.ppo.global_step:,} agent-steps in {trainer.elapsed / 60:.1f} min; "
           f"task return {result['task_return']:.3f} (training log {row.get('task_return', float('nan')):.3f})")
     print(f"wrote {out.resolve()}")

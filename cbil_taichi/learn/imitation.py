@@ -77,6 +77,9 @@ def reference_transitions(path: str | Path, scene, mvae, split: int | None = Non
         raise UserError(f"reference {path}: too short for two consecutive {t}-frame clips in one time block")
     if split is not None:
         pairs = pairs[clips.split[pairs[:, 0]] == split]
+        if len(pairs) == 0:
+            raise UserError(f"reference {path}: its training time block is too short for two consecutive "
+                            f"{t}-frame clips; give a longer recording")
     used = np.unique(pairs)
     parts = []
     copies = symmetric_copies(clips.clips[used], scene)  # the tank's symmetries (scene.symmetry)

@@ -105,7 +105,7 @@ class RunConfig:
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
     [-1, 1]; its mean is then tuned for noisy, mostly saturated actions rather than for the
     deterministic ones it runs with. A small std lets PPO tune those (measured on the circling
-    prior: no gain in task return; README)."""
+    prior: no gain in task return; docs/priors.md)."""
 
 
 def _progress(done: int, total: int, started: float, extra: str) -> None:
