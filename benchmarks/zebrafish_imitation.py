@@ -1,7 +1,10 @@
 """How close do learned priors and rule controllers swim to real zebrafish? Held-out comparison.
 
-    python benchmarks/zebrafish_imitation.py [--prior cbil=cbil_taichi/priors/zebrafish_none.npz ...]
-        [--episodes 8] [--seconds 20] [--seed 0] [--json out.json]
+    python benchmarks/zebrafish_imitation.py [--prior NAME=PATH ...] [--episodes 8] [--seconds 20]
+        [--seed 0] [--json out.json]
+
+Without --prior it compares the shipped zebrafish priors: cbil (cbil_taichi/priors/zebrafish_none),
+amp (zebrafish_none_amp) and task-only (zebrafish_none_task), each trained by the command in its .json.
 
 Reference: idtracker.ai's test_B recording (8 adult zebrafish; video and tracks of the same
 frames, ../shared/data/idtrackerai_zebrafish8), in the `zebrafish_tank` scene. Only its held-out
@@ -132,6 +135,10 @@ def main() -> int:
 
     init_taichi()
     priors = {}
+    if not args.prior:
+        shipped = ROOT / "cbil_taichi" / "priors"
+        priors = {"cbil": shipped / "zebrafish_none.npz", "amp": shipped / "zebrafish_none_amp.npz",
+                  "task only": shipped / "zebrafish_none_task.npz"}
     for item in args.prior:
         name, _, path = item.partition("=")
         if not path:
