@@ -105,9 +105,13 @@ def test_cbil_train_logs_the_discriminator_and_resumes_after_a_kill(inputs, tmp_
 
 
 @pytest.mark.parametrize("case", ["missing", "empty", "size", "no_reference", "no_scene", "disc", "fish"])
-def test_bad_imitation_inputs_exit_2_with_one_line_and_write_nothing(inputs, tmp_path, case):
+def test_bad_imitation_inputs_exit_2_with_one_line_and_write_nothing(inputs, tmp_path, capsys, case):
+    from cbil_taichi.cli import main
+
     out = tmp_path / "run"
-    args = _train_args(inputs, out, "--steps", "1000")
+    args = _train_args(inputs, out, "--steps", "1000")[3:]   # in process: drop python -m cbil_taichi.cli
+    i = args.index("--threads")
+    del args[i:i + 2]   # keep this process's thread settings
     if case == "missing":
         args[args.index(str(inputs / "tracks.npy"))] = str(inputs / "nope.avi")
     elif case == "empty":
@@ -124,8 +128,8 @@ def test_bad_imitation_inputs_exit_2_with_one_line_and_write_nothing(inputs, tmp
         args += ["--disc-params", '{"w_gpp": 1}']
     elif case == "fish":
         args += ["--fish", "9"]
-    res = subprocess.run(args, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2, (res.stdout, res.stderr[-2000:])
-    lines = [l for l in res.stderr.strip().splitlines() if l.strip() and "Taichi" not in l and "[Taichi]" not in l]
-    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
     assert not out.exists()
