@@ -124,6 +124,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mvae", default=None)
     ap.add_argument("--json", default=None, help="also write the results here")
+    ap.add_argument("--tsne", default=None, help="also draw a t-SNE of every controller's latents against the "
+                                                  "real clips into this PNG")
     args = ap.parse_args()
     if not DATA.is_dir():
         print(f"error: {DATA} not found: this benchmark needs the idtracker.ai zebrafish recording", file=sys.stderr)
@@ -163,7 +165,7 @@ def main() -> int:
         out["median"] = {k: float(np.nanmedian(stats[k])) for k in STATS}
         return out
 
-    results = {}
+    results, latents = {}, {"real, held-out": ref_z, "real, training block": train_z}
     bl = float(scene.species_config.body_length)
     for name, factory in controllers(scene.species_config, priors).items():
         pos, clips = simulate(scene, factory, args.episodes, args.seconds, args.seed)
@@ -171,8 +173,8 @@ def main() -> int:
         for e in range(len(pos)):
             for k, v in collective_statistics(pos[e], 30.0, bl).items():
                 samples[k].append(v)
-        results[name] = row({k: np.concatenate(v) for k, v in samples.items()},
-                            mvae.encode(clips.astype(np.float32)))
+        latents[name] = mvae.encode(clips.astype(np.float32))
+        results[name] = row({k: np.concatenate(v) for k, v in samples.items()}, latents[name])
     # the floor: the real fish's own training block against their held-out block
     results["real, training block"] = {**row(seen_stats, train_z), "latent_js_train": 0.0}
     results["real (held-out)"] = {"median": {k: float(np.nanmedian(ref_stats[k])) for k in STATS}}
@@ -191,6 +193,19 @@ def main() -> int:
     print(f"({time.perf_counter() - t0:.0f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
+    if args.tsne:
+        from sklearn.manifold import TSNE
+
+        from cbil_taichi.commands.latents import tsne_image, write_png
+
+        rng = np.random.default_rng(0)
+        parts = {k: v[np.sort(rng.permutation(len(v))[:300])] for k, v in latents.items()}
+        z = np.concatenate(list(parts.values()))
+        labels = np.concatenate([np.full(len(v), k) for k, v in enumerate(parts.values())])
+        xy = TSNE(n_components=2, perplexity=30, init="pca", random_state=0).fit_transform(z)
+        names = [f"{k} ({len(v)})" for k, v in parts.items()]
+        write_png(Path(args.tsne), tsne_image(xy, labels, names, 800, "t-SNE of MVAE latents, zebrafish_tank scene"))
+        print(f"wrote {args.tsne}")
     return 0
 
 
