@@ -44,10 +44,10 @@ non_negative_float = number_type(float, 0.0, float("inf"), high_open=True, what=
 """argparse type: a finite number >= 0."""
 
 
-def prepare_output(out: str, extensions: Sequence[str]) -> "Path":
+def prepare_output(out: str, extensions: Sequence[str], flag: str = "--out") -> "Path":
     """Check an output path before any work: known extension, folder creatable and writable.
 
-    A missing folder is created; nothing else is written.
+    A missing folder is created; nothing else is written. ``flag`` names the option in errors.
     """
     import os
     import tempfile
@@ -55,9 +55,9 @@ def prepare_output(out: str, extensions: Sequence[str]) -> "Path":
 
     path = Path(out)
     if path.suffix.lower() not in extensions:
-        raise UserError(f"--out {out}: unknown extension '{path.suffix}'; use one of {', '.join(extensions)}")
+        raise UserError(f"{flag} {out}: unknown extension '{path.suffix}'; use one of {', '.join(extensions)}")
     if path.is_dir():
-        raise UserError(f"--out {out} is a folder; give a file name such as {path / ('shot' + extensions[0])}")
+        raise UserError(f"{flag} {out} is a folder; give a file name such as {path / ('shot' + extensions[0])}")
     folder = path.parent
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -65,7 +65,7 @@ def prepare_output(out: str, extensions: Sequence[str]) -> "Path":
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise UserError(f"cannot write to folder {folder} ({exc.strerror or exc}); choose another --out") from exc
+        raise UserError(f"cannot write to folder {folder} ({exc.strerror or exc}); choose another {flag}") from exc
     return path
 
 

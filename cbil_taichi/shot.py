@@ -15,6 +15,12 @@ CONTROLLERS = ("learned", "rules", "boids")
 STARTS = ("shot", "training")
 """How a shot lays its fish out; see ``ShotSettings.start``."""
 USD_EXTENSIONS = (".usda", ".usdc", ".usd")
+OUT_EXTENSIONS = USD_EXTENSIONS + (".npz",)
+"""What ``--out`` writes: USD (text .usda, binary .usdc / .usd) or the point cache (.npz, see exporters/points.py)."""
+PREVIEW_EXTENSIONS = (".png", ".mp4")
+"""What ``--preview`` writes: a still PNG of the last frame or an mp4 of the whole shot."""
+MAX_SHOT_HOURS = 24.0
+"""Shots estimated to take longer than this are refused before they start (``estimate_shot``)."""
 DOMINANT_COLOR = (0.85, 0.12, 0.1)
 SUBORDINATE_COLOR = (0.95, 0.8, 0.15)
 
@@ -24,7 +30,8 @@ class ShotSettings:
     """What to simulate and where to write it."""
 
     out: Path
-    """USD file to write (.usda text, .usdc or .usd binary); the rig asset goes beside it."""
+    """File to write: USD (.usda text, .usdc or .usd binary; the rig asset goes beside it) or the
+    point cache (.npz: positions, orientations, speeds, ... per frame; see exporters/points.py)."""
     fish: int = 100
     """Number of agents."""
     seconds: float = 10.0
@@ -60,7 +67,8 @@ class ShotSettings:
     preroll: float = 1.0
     """Seconds simulated before the first frame so that the school has settled."""
     preview: Path | None = None
-    """Optional PNG with a top and a side view of the last frame and the fish's trails."""
+    """Optional preview, top and side views with the fish's trails: a .png of the last frame or an
+    .mp4 of the whole shot at its fps."""
 
 
 def shipped_prior(task: str, species: str | None = None) -> Path:
@@ -142,35 +150,40 @@ def build_rig(species: SpeciesConfig):
 
 
 def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list[Path]:
-    """Simulate a shot and write it as USD; returns the files written (shot first).
+    """Simulate a shot and write it as USD or a point cache; returns the files written (shot first).
 
-    Everything a user passed is checked before anything is written.
+    Everything a user passed is checked before anything is written: the cheap checks (extensions,
+    the memory and time estimate) come first, so that an impossible shot is refused at once.
     """
-    from .cli_support import prepare_output
-
-    species, task, prior = _check(settings)
-    rig = build_rig(species)
-    if settings.preview is not None and settings.preview.suffix.lower() != ".png":
-        raise UserError(f"--preview {settings.preview}: use a .png file name")
-    out = prepare_output(str(settings.out), USD_EXTENSIONS)
+    _check_extension("--out", settings.out, OUT_EXTENSIONS)
     if settings.preview is not None:
-        prepare_output(str(settings.preview), (".png",))
+        _check_extension("--preview", settings.preview, PREVIEW_EXTENSIONS)
+    check_resources(estimate_shot(settings))
+    species, task, prior = _check(settings)
+    npz = settings.out.suffix.lower() == ".npz"
+    rig = None if npz else build_rig(species)
+    out, _ = _prepare_outputs(settings.out, settings.preview)
 
-    from .exporters.usd import write_school_usd
-    from .rigs.swim import animate_swim
     from .runtime import init_taichi
 
     init_taichi()
     t0 = time.perf_counter()
     cache, controller = _simulate(settings, species, task, prior)
     t1 = time.perf_counter()
-    skel = animate_swim(rig, cache)
-    written = write_school_usd(out, cache, rig, skel)
+    if npz:
+        from .exporters.points import write_point_cache
+
+        written = [write_point_cache(out, cache)]
+    else:
+        from .exporters.usd import write_school_usd
+        from .rigs.swim import animate_swim
+
+        written = write_school_usd(out, cache, rig, animate_swim(rig, cache))
     if settings.preview is not None:
-        from .exporters.preview import write_preview_png
+        from .exporters.preview import write_preview
 
         cage = _scene(settings).cage if settings.scene is not None else settings.cage
-        written.append(write_preview_png(settings.preview, cache, cage.half_extents, cage.shape == "cylinder"))
+        written.append(write_preview(settings.preview, cache, cage.half_extents, cage.shape == "cylinder"))
     t2 = time.perf_counter()
     log(f"simulated {settings.fish} {species.name} {task.name} for {settings.seconds:g} s "
         f"({cache.num_frames} frames at {cache.fps:g} fps, {controller.name} controller) in {t1 - t0:.1f} s")
@@ -178,6 +191,121 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         log(f"wrote {Path(path).resolve()}")
     log(f"exported in {t2 - t1:.1f} s")
     return [Path(p) for p in written]
+
+
+def _check_extension(flag: str, path: Path, extensions) -> None:
+    if Path(path).suffix.lower() not in extensions:
+        raise UserError(f"{flag} {path}: unknown extension '{Path(path).suffix}'; use one of {', '.join(extensions)}")
+
+
+def _prepare_outputs(out: Path, preview: Path | None):
+    """prepare_output for --out and --preview; folders made here are removed again if either fails."""
+    from .cli_support import prepare_output
+
+    made = [f for f in {Path(out).parent.absolute(), *([] if preview is None else [Path(preview).parent.absolute()])}
+            for f in [f, *f.parents] if not f.exists()]
+    try:
+        return (prepare_output(str(out), OUT_EXTENSIONS),
+                None if preview is None else prepare_output(str(preview), PREVIEW_EXTENSIONS, "--preview"))
+    except UserError:
+        for folder in sorted(set(made), key=lambda f: len(f.parts), reverse=True):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        raise
+
+
+# What a shot costs, for refusing impossible ones up front (estimate_shot). Memory was measured
+# with /usr/bin/time (peak RSS) on tuna_circle.py, learned prior, 30 fps, on a 2-core AMD machine:
+# 50 fish x 300 frames 0.52 GiB, 400 x 300 0.76 GiB, 400 x 1200 1.58 GiB: 0.5 GiB of interpreter,
+# Taichi and torch, and 2.4 kB per fish-frame for the USD path (the recorded steps, the cache, the
+# swim skeleton of 12 joints and the writer's float64 transforms and skinned extents). The point
+# cache path keeps only the steps and the cache: 50 x 300 0.32 GiB, 400 x 1200 0.39 GiB, 160 B per
+# fish-frame. Times are lower bounds (a shot is refused only when even these say it cannot finish):
+# a 10,000-fish learned step runs at 24 to 32 steps/s on that machine (3 to 4 us per fish-step, so
+# no step costs much more than 1 ms of fixed overhead; a 50-fish step took 79 ms here, loaded),
+# Boids at about 1 us per fish-step; USD export took 3.7 s for 400 x 300 fish-frames (31 us each),
+# the mp4 preview 39 us.
+BASE_BYTES = 0.3 * 2**30
+BYTES_PER_FISH_STEP = 80
+USD_BYTES_PER_FISH_FRAME = 2320
+NPZ_BYTES_PER_FISH_FRAME = 80
+BYTES_PER_FISH = 4096
+SECONDS_PER_STEP = 1e-3
+SECONDS_PER_FISH_STEP = 1e-6
+SECONDS_PER_FISH_FRAME_EXPORT = 1e-6
+
+
+@dataclasses.dataclass(frozen=True)
+class ShotEstimate:
+    """What ``estimate_shot`` predicts for a shot."""
+
+    fish: int
+    frames: float
+    steps: float
+    memory_bytes: float
+    seconds: float
+
+
+def estimate_shot(settings: ShotSettings) -> ShotEstimate:
+    """Memory and time of a shot from its fish count, length and fps (constants above), in floats so
+    that absurd arguments (1e9 fish, 1e9 fps) neither overflow nor allocate anything."""
+    fish = float(settings.fish)
+    frames = max(1.0, round(float(settings.seconds) * float(settings.fps)))
+    dt = SimConfig().dt
+    steps = (float(settings.seconds) + float(settings.preroll)) / dt
+    per_frame = NPZ_BYTES_PER_FISH_FRAME if settings.out.suffix.lower() == ".npz" else USD_BYTES_PER_FISH_FRAME
+    memory = BASE_BYTES + fish * (BYTES_PER_FISH + steps * BYTES_PER_FISH_STEP + frames * per_frame)
+    seconds = steps * (SECONDS_PER_STEP + fish * SECONDS_PER_FISH_STEP) + fish * frames * SECONDS_PER_FISH_FRAME_EXPORT
+    return ShotEstimate(fish=settings.fish, frames=frames, steps=steps, memory_bytes=memory, seconds=seconds)
+
+
+def available_memory_bytes() -> float:
+    """MemAvailable from /proc/meminfo, else free physical pages from os.sysconf, else 8 GiB."""
+    import os
+
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        return 8.0 * 2**30
+
+
+def check_resources(est: ShotEstimate, available: float | None = None, max_hours: float = MAX_SHOT_HOURS) -> None:
+    """Refuse (UserError, one line naming the estimate) a shot that cannot fit memory or time."""
+    available = available_memory_bytes() if available is None else available
+    what = f"{est.fish:,} fish x {est.frames:,.0f} frames, {est.steps:,.0f} simulation steps"
+    if est.memory_bytes > available:
+        raise UserError(f"this shot needs about {_bytes(est.memory_bytes)} of memory ({what}); this machine has "
+                        f"{_bytes(available)} available: use fewer --fish, --seconds or a lower --fps")
+    if est.seconds > max_hours * 3600:
+        raise UserError(f"this shot would take at least {_duration(est.seconds)} ({what}), more than the "
+                        f"{max_hours:g} h limit: use fewer --fish or --seconds")
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB", "EB"):
+        if n < 1000 or unit == "EB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} EB"
+
+
+def _duration(s: float) -> str:
+    if s < 2 * 3600:
+        return f"{s / 60:.3g} min"
+    if s < 3 * 86400:
+        return f"{s / 3600:.3g} h"
+    if s < 2 * 365 * 86400:
+        return f"{s / 86400:.3g} days"
+    return f"{s / (365.25 * 86400):.3g} years"
 
 
 def simulate_shot(settings: ShotSettings, controller=None):

@@ -1,4 +1,35 @@
-"""Point cache export (the "Alembic-like" cache): the AnimationCache as a compressed ``.npz``."""
+"""Point cache export (the "Alembic-like" cache): the AnimationCache as a compressed ``.npz``.
+
+This is the exchange format for custom importers (``--out shot.npz``): a plain numpy ``.npz``
+(zip of ``.npy`` arrays, no pickles; ``numpy.load(path)`` reads it, any zip + npy reader does too).
+World: metres, seconds, radians, right-handed with +Y up (USD's default). Body frame of each
+fish: +X forward (towards the head), +Y dorsal (up), +Z to the fish's right. T frames, N fish.
+
+==================  ==============  =======================================================
+array               shape, dtype    meaning
+==================  ==============  =======================================================
+positions           [T, N, 3] f32   world position of each fish's body centre, m
+orientations        [T, N, 4] f32   unit quaternion (w, x, y, z), body frame to world
+speeds              [T, N] f32      forward speed, m/s
+turn_rates          [T, N] f32      yaw rate about the body +Y axis, rad/s (positive: head
+                                    turns towards -Z)
+ids                 [N] i32         stable fish ids (column index into the [T, N] arrays)
+body_lengths        [N] f32         body length of each fish, m (scale the rig by it)
+colors              [N, 3] f32      linear RGB display colour in [0, 1]
+phase_offsets       [N] f32         initial swim-cycle phase of each fish, rad
+extra_points/NAME   [T, M, 3] f32   optional point sets (``food`` in feeding shots), m; NaN
+                                    rows are points absent at that frame
+fps                 () f64          frames per second; frame k is at time k / fps s
+                                    (frame 0 is the first frame after the preroll)
+species             () str          species name (the rig to attach)
+format_version      () i32          1 (``cbil_taichi.cache.CACHE_FORMAT_VERSION``)
+==================  ==============  =======================================================
+
+A shot of S seconds at F fps has T = round(S * F) frames. The simulation steps at 30 Hz and is
+resampled to F (positions linearly, orientations by normalised lerp). No swim-cycle skeleton is
+stored: rebuild it from speeds, turn rates and phase offsets, or export USD for the rigged fish.
+``cbil_taichi.cache.AnimationCache.load_npz`` reads a cache back into Python.
+"""
 
 from __future__ import annotations
 

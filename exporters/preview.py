@@ -1,4 +1,9 @@
-"""A quick-look PNG of a shot: top and side views with trails, drawn with OpenCV (no DCC needed)."""
+"""Quick looks at a shot without a DCC, drawn with OpenCV: top and side views with trails.
+
+* ``.png`` (:func:`write_preview_png`): the last frame, each fish's trail over the last 2 s;
+* ``.mp4`` (:func:`write_preview_video`): every frame of the shot at its fps (mp4v codec), each
+  fish with a short trail (0.5 s), readable by ``cv2.VideoCapture`` and ordinary players.
+"""
 
 import os
 from pathlib import Path
@@ -9,6 +14,14 @@ import numpy as np
 from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 
+def write_preview(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
+                  cylinder: bool = True) -> Path:
+    """The preview its extension asks for: .mp4 a video, anything else a PNG."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".mp4":
+        return write_preview_video(path, cache, cage_half_extents, cylinder)
+    return write_preview_png(path, cache, cage_half_extents, cylinder)
+
 
 def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
                       cylinder: bool = True, trail_seconds: float = 2.0, size: int = 480) -> Path:
@@ -17,44 +30,88 @@ def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[f
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise UserError(f"preview {path}: use a .png file name")
-    hx, hy, hz = cage_half_extents
-    pad = 0.08
-    canvas = np.full((size, 2 * size, 3), 250, np.uint8)
-    trail = max(2, int(trail_seconds * cache.fps))
-    pos = cache.positions[-trail:]
-    fwd = _forward(cache.orientations[-1])
-    colors = [tuple(int(255 * c) for c in col[::-1]) for col in np.clip(cache.colors * 1.3, 0, 1)]
-
-    def to_px(u, v, half_u, half_v, x0):
-        scale = (1 - 2 * pad) * size / (2 * max(half_u, half_v))
-        return np.stack([x0 + size / 2 + u * scale, size / 2 + v * scale], -1), scale
-
-    views = ((0, 2, hx, hz, 0, +1), (0, 1, hx, hy, size, -1))  # (u axis, v axis, ..., x offset, v sign)
-    for ua, va, half_u, half_v, x0, vsign in views:
-        centre_v = 0.0 if va == 2 else -hy
-        (c_px,), scale = to_px(np.array([0.0]), np.array([0.0]), half_u, half_v, x0)
-        if va == 2 and cylinder:
-            cv2.circle(canvas, tuple(int(round(c)) for c in c_px), int(round(hx * scale)), (150, 150, 150), 2,
-                       cv2.LINE_AA)
-        else:
-            lo, _ = to_px(np.array([-half_u]), np.array([-half_v]), half_u, half_v, x0)
-            hi, _ = to_px(np.array([half_u]), np.array([half_v]), half_u, half_v, x0)
-            cv2.rectangle(canvas, tuple(lo[0].astype(int)), tuple(hi[0].astype(int)), (150, 150, 150), 2)
-        pts, _ = to_px(pos[..., ua], vsign * (pos[..., va] - centre_v), half_u, half_v, x0)
-        for i in range(cache.num_agents):
-            cv2.polylines(canvas, [np.round(pts[:, i] * 16).astype(np.int32)], False,
-                          tuple(int(0.5 * c + 120) for c in colors[i]), 1, cv2.LINE_AA, shift=4)
-        for i in range(cache.num_agents):
-            head = pts[-1, i] + np.array([fwd[i, ua], vsign * fwd[i, va]]) * 0.5 * cache.body_lengths[i] * scale
-            tail = pts[-1, i] - np.array([fwd[i, ua], vsign * fwd[i, va]]) * 0.5 * cache.body_lengths[i] * scale
-            cv2.line(canvas, tuple(np.round(tail * 16).astype(int)), tuple(np.round(head * 16).astype(int)),
-                     colors[i], 3, cv2.LINE_AA, shift=4)
-        label = "top view" if va == 2 else "side view"
-        cv2.putText(canvas, label, (x0 + 10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (60, 60, 60), 1, cv2.LINE_AA)
+    canvas = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size).draw(cache.num_frames - 1)
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), canvas):
             raise UserError(f"could not write the preview {path}; check the folder")
     return path
+
+
+def write_preview_video(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
+                        cylinder: bool = True, trail_seconds: float = 0.5, size: int = 480) -> Path:
+    """Every frame of ``cache`` as an mp4 (mp4v) at the cache's fps, ``2 * size`` x ``size`` pixels,
+    top view left and side view right, each fish with its trail over the last ``trail_seconds``;
+    written atomically."""
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise UserError(f"preview {path}: use a .mp4 file name")
+    painter = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size)
+    with atomic_path(path) as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(cache.fps), (2 * size, size))
+        if not writer.isOpened():
+            raise UserError(f"could not write the preview {path}: OpenCV has no mp4v encoder here; use a .png")
+        try:
+            for t in range(cache.num_frames):
+                writer.write(painter.draw(t))
+        finally:
+            writer.release()
+    return path
+
+
+class _Painter:
+    """Draws frame ``t`` of a cache: cage outline, trails up to ``t``, each fish as a body-length line."""
+
+    PAD = 0.08
+
+    def __init__(self, cache, cage_half_extents, cylinder: bool, trail_seconds: float, size: int):
+        self.cache, self.cylinder, self.size = cache, cylinder, size
+        self.half = cage_half_extents
+        self.trail = max(2, int(trail_seconds * cache.fps))
+        self.colors = [tuple(int(255 * c) for c in col[::-1]) for col in np.clip(cache.colors * 1.3, 0, 1)]
+        self.trail_colors = [tuple(int(0.5 * c + 120) for c in col) for col in self.colors]
+        hx, hy, hz = cage_half_extents
+        # (u axis, v axis, half u, half v, x offset, v sign): top view (x, z), side view (x, -y)
+        self.views = ((0, 2, hx, hz, 0, +1), (0, 1, hx, hy, size, -1))
+        self.background = self._background()
+
+    def _to_px(self, u, v, half_u, half_v, x0):
+        scale = (1 - 2 * self.PAD) * self.size / (2 * max(half_u, half_v))
+        return np.stack([x0 + self.size / 2 + u * scale, self.size / 2 + v * scale], -1), scale
+
+    def _background(self) -> np.ndarray:
+        size, (hx, hy, hz) = self.size, self.half
+        canvas = np.full((size, 2 * size, 3), 250, np.uint8)
+        for ua, va, half_u, half_v, x0, vsign in self.views:
+            (c_px,), scale = self._to_px(np.array([0.0]), np.array([0.0]), half_u, half_v, x0)
+            if va == 2 and self.cylinder:
+                cv2.circle(canvas, tuple(int(round(c)) for c in c_px), int(round(hx * scale)), (150, 150, 150), 2,
+                           cv2.LINE_AA)
+            else:
+                lo, _ = self._to_px(np.array([-half_u]), np.array([-half_v]), half_u, half_v, x0)
+                hi, _ = self._to_px(np.array([half_u]), np.array([half_v]), half_u, half_v, x0)
+                cv2.rectangle(canvas, tuple(lo[0].astype(int)), tuple(hi[0].astype(int)), (150, 150, 150), 2)
+            label = "top view" if va == 2 else "side view"
+            cv2.putText(canvas, label, (x0 + 10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (60, 60, 60), 1, cv2.LINE_AA)
+        return canvas
+
+    def draw(self, t: int) -> np.ndarray:
+        cache, hy = self.cache, self.half[1]
+        canvas = self.background.copy()
+        pos = cache.positions[max(0, t + 1 - self.trail): t + 1]
+        fwd = _forward(cache.orientations[t])
+        for ua, va, half_u, half_v, x0, vsign in self.views:
+            centre_v = 0.0 if va == 2 else -hy
+            pts, scale = self._to_px(pos[..., ua], vsign * (pos[..., va] - centre_v), half_u, half_v, x0)
+            if len(pts) > 1:
+                for i in range(cache.num_agents):
+                    cv2.polylines(canvas, [np.round(pts[:, i] * 16).astype(np.int32)], False,
+                                  self.trail_colors[i], 1, cv2.LINE_AA, shift=4)
+            half_body = np.stack([fwd[:, ua], vsign * fwd[:, va]], -1) * (0.5 * cache.body_lengths * scale)[:, None]
+            heads = np.round((pts[-1] + half_body) * 16).astype(int)
+            tails = np.round((pts[-1] - half_body) * 16).astype(int)
+            for i in range(cache.num_agents):
+                cv2.line(canvas, tuple(tails[i]), tuple(heads[i]), self.colors[i], 3, cv2.LINE_AA, shift=4)
+        return canvas
 
 
 def _forward(q: np.ndarray) -> np.ndarray:

@@ -13,7 +13,8 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
                   scene: str | None = None) -> None:
     """The shot options; ``task`` fixes the behaviour (the examples), None adds --task; ``scene``
     fixes a reference scene (species and tank; no --species then)."""
-    parser.add_argument("--out", required=True, help="USD file to write: .usda (text) or .usdc (binary)")
+    parser.add_argument("--out", required=True, help="file to write: .usda (text USD), .usdc / .usd (binary USD) "
+                        "or .npz (the point cache: per-frame positions, orientations, speeds; see exporters/points.py)")
     parser.add_argument("--fish", type=positive_int, default=fish, help=f"number of fish (default {fish})")
     parser.add_argument("--seconds", type=positive_float, default=10.0, help="shot length (default 10)")
     parser.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
@@ -38,7 +39,8 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
                         help="'shot': a circling school starts already swimming round (default); 'training': "
                              "random positions, headings within 45 degrees of one direction, as in training")
     parser.add_argument("--prior", default=None, help="motion prior .npz to run instead of the shipped one")
-    parser.add_argument("--preview", default=None, help="also write a top and side view PNG of the shot")
+    parser.add_argument("--preview", default=None,
+                        help="also write a top and side view with trails: .png (last frame) or .mp4 (the shot)")
 
 
 def run(args) -> int:

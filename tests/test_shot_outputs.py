@@ -1,0 +1,103 @@
+"""--out picks the writer (.npz point cache), --preview .mp4 writes a video, impossible shots are refused."""
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from cbil_taichi import cli
+from cbil_taichi.cache import AnimationCache
+from cbil_taichi.errors import UserError
+from cbil_taichi.shot import ShotSettings, check_resources, estimate_shot
+
+TINY = ["--fish", "6", "--seconds", "1", "--controller", "rules"]
+
+
+def simulate(*args: str) -> int:
+    return cli.main(["simulate", *args])
+
+
+@pytest.fixture(scope="module")
+def shot(tmp_path_factory):
+    """One tiny shot written as a point cache with an mp4 preview, into a folder that does not exist yet."""
+    base = tmp_path_factory.mktemp("shot") / "new"
+    assert simulate("--out", str(base / "s.npz"), "--preview", str(base / "s.mp4"), "--fps", "24", *TINY) == 0
+    return base
+
+
+def test_npz_out_is_a_readable_point_cache(shot):
+    cache = AnimationCache.load_npz(shot / "s.npz")
+    assert cache.num_frames == 24 and cache.num_agents == 6 and cache.fps == 24
+    assert cache.positions.shape == (24, 6, 3) and cache.orientations.shape == (24, 6, 4)
+    assert cache.speeds.shape == (24, 6) and cache.colors.shape == (6, 3)
+    assert np.allclose(np.linalg.norm(cache.orientations, axis=-1), 1, atol=1e-4)
+    with np.load(shot / "s.npz") as raw:  # what a custom importer reads: plain arrays, no pickles
+        assert {"positions", "orientations", "fps", "body_lengths"} <= set(raw.files)
+        assert float(raw["fps"]) == 24
+    assert not list(shot.glob("*.usd*"))  # no USD, no rig asset beside a point cache
+
+
+def test_mp4_preview_is_readable_by_opencv(shot):
+    video = cv2.VideoCapture(str(shot / "s.mp4"))
+    assert video.isOpened()
+    assert int(video.get(cv2.CAP_PROP_FRAME_WIDTH)) == 960 and int(video.get(cv2.CAP_PROP_FRAME_HEIGHT)) == 480
+    assert video.get(cv2.CAP_PROP_FPS) == pytest.approx(24)
+    frames = []
+    while True:
+        ok, frame = video.read()
+        if not ok:
+            break
+        frames.append(frame)
+    assert len(frames) == 24 and frames[0].shape == (480, 960, 3)
+    assert np.abs(frames[-1].astype(int) - frames[0]).max() > 50  # the fish move
+
+
+BAD = [
+    (["--out", "{tmp}/out/x.abc"], "unknown extension"),
+    (["--preview", "{tmp}/out/x.gif"], "unknown extension"),
+    (["--preview", "/proc/cbil-no-such/x.mp4"], "cannot write"),
+    (["--fish", "1000000000"], "memory"),
+    (["--fps", "1e9"], "memory"),
+    (["--seconds", "1e9"], "memory"),
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, args, needle):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    out = [] if "--out" in args else ["--out", str(tmp_path / "out" / "x.usda")]
+    start = time.perf_counter()
+    code = simulate(*out, *TINY, *args)  # cli.main turns a UserError into one line and exit code 2
+    elapsed = time.perf_counter() - start
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert elapsed < 2.0
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_estimate_names_the_numbers_and_the_time_limit():
+    est = estimate_shot(ShotSettings(out=Path("x.npz"), fish=1, seconds=1e6))
+    assert est.frames == 3e7 and est.memory_bytes < 16 * 2**30
+    with pytest.raises(UserError, match=r"at least .* more than the 1 h limit"):
+        check_resources(est, available=64 * 2**30, max_hours=1)
+    check_resources(estimate_shot(ShotSettings(out=Path("x.usda"), fish=10000, seconds=10)),
+                    available=8 * 2**30)  # the issue's 10,000-fish shot fits a small machine
+
+
+@pytest.mark.parametrize("args", [["--fish", "1000000000"], ["--fps", "1e9"], ["--seconds", "1e9"]])
+def test_impossible_shots_are_refused_at_once_from_the_command_line(tmp_path, args):
+    """As a user runs it: a fresh interpreter, refused before torch, Taichi or the rig are imported."""
+    import subprocess
+    import sys
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "tuna_circle.py"
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, str(example), "--out", str(tmp_path / "o" / "t.usdc"), *args],
+                          capture_output=True, text=True, timeout=60)
+    elapsed = time.perf_counter() - start
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "GB available" in proc.stderr and "frames" in proc.stderr
+    assert elapsed < 2.0 and list(tmp_path.iterdir()) == []
