@@ -254,8 +254,9 @@ class SilhouetteRenderer:
         return h, dh
 
     @ti.func
-    def _draw(self, e, k, pos, q, bl, phase, amp, bend):
-        """Pose primitive k of one fish and light the pixels of frame e it covers."""
+    def _pose(self, k, pos, q, bl, phase, amp, bend):
+        """Primitive k of one fish posed in the world: its centre and its spine-tangent, dorsal and
+        lateral axes (k == num_samples is the caudal fin)."""
         qn = q.normalized()
         qw, qx, qy, qz = qn[0], qn[1], qn[2], qn[3]
         rot = ti.Matrix([
@@ -272,6 +273,13 @@ class SilhouetteRenderer:
         ex = rot @ ti.Vector([inv, 0.0, dh * inv])   # spine tangent (towards the head)
         ey = rot @ ti.Vector([0.0, 1.0, 0.0])        # dorsal
         ez = rot @ ti.Vector([-dh * inv, 0.0, inv])  # lateral (right)
+        return c, ex, ey, ez
+
+    @ti.func
+    def _draw(self, e, k, pos, q, bl, phase, amp, bend):
+        """Pose primitive k of one fish and light the pixels of frame e it covers."""
+        is_fin = k == self.num_samples
+        c, ex, ey, ez = self._pose(k, pos, q, bl, phase, amp, bend)
         if not is_fin:
             sa, sb, sc = self._table[k, 1] * bl, self._table[k, 2] * bl, self._table[k, 3] * bl
             if self._min_width[None] > 0:

@@ -108,22 +108,8 @@ class SupersampledRenderer(SilhouetteRenderer):
     def _draw(self, e, k, pos, q, bl, phase, amp, bend):
         """Pose primitive k of one fish and light the pixels of frame e it meets (exact for orthographic views,
         sampled otherwise)."""
-        qn = q.normalized()
-        qw, qx, qy, qz = qn[0], qn[1], qn[2], qn[3]
-        rot = ti.Matrix([
-            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
-            [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
-            [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)]])
         is_fin = k == self.num_samples
-        x = self.fin_base_x
-        if not is_fin:
-            x = self._table[k, 0]
-        h, dh = self._wave(x, phase, amp, bend)
-        inv = 1.0 / ti.sqrt(1.0 + dh * dh)
-        c = pos + rot @ ti.Vector([x * bl, 0.0, h * bl])
-        ex = rot @ ti.Vector([inv, 0.0, dh * inv])   # spine tangent (towards the head)
-        ey = rot @ ti.Vector([0.0, 1.0, 0.0])        # dorsal
-        ez = rot @ ti.Vector([-dh * inv, 0.0, inv])  # lateral (right)
+        c, ex, ey, ez = self._pose(k, pos, q, bl, phase, amp, bend)
         n_sub = self.factor * self.factor
         if not is_fin:
             sa, sb, sc = self._table[k, 1] * bl, self._table[k, 2] * bl, self._table[k, 3] * bl
