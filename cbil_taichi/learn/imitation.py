@@ -173,4 +173,5 @@ def build_imitation(method: str, references: list[str], scene, num_envs: int, ag
     renderer = make_scene_renderer(scene, num_envs, agents_per_env)
     style = StyleReward(mvae, learner, renderer, num_envs, agents_per_env, clusters=clusters,
                         frames=mvae.config.clip_shape[0])
-    return Imitation(method, reference, clusters, learner, style, infos, str(path), file_sha256(path))
+    shown = "cbil_taichi/priors/mvae.npz (shipped)" if path.resolve() == default_mvae_path().resolve() else str(path)
+    return Imitation(method, reference, clusters, learner, style, infos, shown, file_sha256(path))
