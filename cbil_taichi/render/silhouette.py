@@ -127,11 +127,16 @@ class SilhouetteRenderer:
     @ti.func
     def _ray(self, u, v):
         """World origin and unit direction of the ray through pixel (row v, column u)'s centre."""
+        return self._ray_at(ti.cast(u, ti.f32) + 0.5, ti.cast(v, ti.f32) + 0.5)
+
+    @ti.func
+    def _ray_at(self, x, y):
+        """World origin and unit direction of the ray through continuous image point (column x, row y)."""
         model = ti.cast(self._cam[0], ti.i32)
         eye = self._cam3(3)
         right, up, fwd = self._cam3(6), self._cam3(9), self._cam3(12)
-        xx = (ti.cast(u, ti.f32) + 0.5 - self._cam[17]) / self._cam[15]
-        yy = -(ti.cast(v, ti.f32) + 0.5 - self._cam[18]) / self._cam[16]
+        xx = (x - self._cam[17]) / self._cam[15]
+        yy = -(y - self._cam[18]) / self._cam[16]
         o = eye
         d = fwd
         if model == 0:

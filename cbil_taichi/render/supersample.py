@@ -47,28 +47,6 @@ class SupersampledRenderer(SilhouetteRenderer):
         super().__init__(num_envs, max_agents, camera, width=width, height=height, **kwargs)
 
     @ti.func
-    def _ray_at(self, x, y):
-        """World origin and unit direction of the ray through continuous image point (column x, row y)."""
-        model = ti.cast(self._cam[0], ti.i32)
-        eye = self._cam3(3)
-        right, up, fwd = self._cam3(6), self._cam3(9), self._cam3(12)
-        xx = (x - self._cam[17]) / self._cam[15]
-        yy = -(y - self._cam[18]) / self._cam[16]
-        o = eye
-        d = fwd
-        if model == 0:
-            d = (fwd + right * xx + up * yy).normalized()
-        elif model == 2:
-            o = eye + right * xx + up * yy
-        else:
-            th = ti.sqrt(xx * xx + yy * yy)
-            s = 1.0
-            if th > 1e-7:
-                s = ti.sin(th) / th
-            d = right * (xx * s) + up * (yy * s) + fwd * ti.cos(th)
-        return o, d
-
-    @ti.func
     def _sample(self, u, v, s):
         """Continuous image coordinates of sub-sample s of pixel (u, v)'s square grown by grow_px."""
         step = (1.0 + 2.0 * self.grow_px) / self.factor
