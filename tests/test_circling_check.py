@@ -89,3 +89,25 @@ def test_fraction_on_hand_built_tracks():
 def test_unknown_start_is_one_line_user_error():
     with pytest.raises(UserError, match=r"unknown start 'circle'; choose one of shot, training"):
         simulate_shot(ShotSettings(out=Path("unused.usda"), fish=3, seconds=0.2, start="circle"))
+
+
+def test_zebrafish_prior_swims_like_the_real_fish_where_zero_actions_do_not():
+    """The prior learned from test_B.avi, from the training start: speed and spacing near the real
+    fish's (median 2.75 body lengths/s and 1.58 body lengths in the held-out block); zero actions keep
+    the slow start speed and drift apart (measured, seeds 0-2: prior 2.65-2.67 BL/s, 1.5-2.2 BL;
+    zeros 0.8-1.0 BL/s, 4.1-5.6 BL)."""
+    from cbil_taichi.metrics import nearest_neighbour_distance, speed
+
+    def medians(controller):
+        settings = ShotSettings(out=Path("unused.usda"), fish=8, seconds=8, seed=1, task="none",
+                                scene="zebrafish_tank", start="training")
+        cache, _ = simulate_shot(settings, controller)
+        bl = 0.037
+        return (float(np.nanmedian(speed(cache.positions, cache.fps, bl))),
+                float(np.nanmedian(nearest_neighbour_distance(cache.positions, bl))))
+
+    prior, zeros = medians(None), medians(ZeroActions())
+    def ok(m):
+        return 1.5 <= m[0] <= 4.0 and m[1] <= 3.0
+    assert ok(prior), f"prior: speed {prior[0]:.2f} BL/s, spacing {prior[1]:.2f} BL"
+    assert not ok(zeros), f"zero actions pass too: speed {zeros[0]:.2f} BL/s, spacing {zeros[1]:.2f} BL"

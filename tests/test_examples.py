@@ -82,7 +82,8 @@ def test_learned_prior_circles_300_fish_in_the_commanded_direction(tmp_path, ccw
 
 @pytest.mark.parametrize("controller", ["learned", "rules", "boids"])
 def test_zebrafish_tank_controllers_stay_in_the_tank(tmp_path, controller):
-    """The zebrafish example with the prior learned from video (default) and the rule baselines."""
+    """The zebrafish example exports 8 fish inside the tank with each controller (an export and
+    containment check; the learned behaviour is checked against zero actions in test_circling_check)."""
     out = tmp_path / "zebrafish.usda"
     proc = run("zebrafish_tank.py", out, "--controller", controller, "--seconds", "1")
     assert "8 zebrafish" in proc.stdout and f"{controller} controller" in proc.stdout
