@@ -14,7 +14,7 @@
 3. inference: steps/s of a 10,000-agent animation-mode school driven by a policy (observation
    kernel, 4 x 128 policy forward pass, dynamics with collision resolution): the policy trained
    in part 1, plain and residual on the rule controller, and the shipped circling prior (exact
-   float32, precision auto, and decision periods 2, 3 and 5: the prior asked for 1/k of the fish
+   float32, precision auto, and decision periods 2, 3, 5 and 8: the prior asked for 1/k of the fish
    each step, the others keeping their last output), each as a ratio to the same school driven
    by the Boids rule controller, in interleaved rounds (medians of steps/s, and of the process's
    CPU time per step, which other programs on the machine disturb less); the CPU's name and flags
@@ -142,6 +142,7 @@ INFERENCE_ROWS = [
     ("shipped_k2", "shipped prior, auto, decision period 2"),
     ("shipped_k3", "shipped prior, auto, decision period 3"),
     ("shipped_k5", "shipped prior, auto, decision period 5"),
+    ("shipped_k8", "shipped prior, auto, decision period 8"),
 ]
 
 
@@ -172,6 +173,7 @@ def inference_rates(args, prior, residual) -> dict:
         "shipped_k2": lambda: LearnedController(shipped, circling, decision_period=2),
         "shipped_k3": lambda: LearnedController(shipped, circling, decision_period=3),
         "shipped_k5": lambda: LearnedController(shipped, circling, decision_period=5),
+        "shipped_k8": lambda: LearnedController(shipped, circling, decision_period=8),
     }
     runs = {}
     for name, build in make.items():

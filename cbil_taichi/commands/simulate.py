@@ -44,7 +44,7 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
     parser.add_argument("--prior", default=None, help="motion prior .npz to run instead of the shipped one")
     parser.add_argument("--decision-period", type=positive_int, default=1, metavar="K",
                         help="learned controller: decide for 1/K of the fish each step, in turn, the others "
-                             "keeping their last action (default 1; 5 makes a 10,000-fish step about 2.3x faster)")
+                             "keeping their last action (default 1; 8 makes a 10,000-fish step about 2.5x faster)")
     parser.add_argument("--instancing", action=argparse.BooleanOptionalAction, default=None,
                         help="write USD as one PointInstancer over baked swim poses, with velocities: fast to "
                              "write and open for big schools (10,000 fish x 300 frames export in 5 to 15 s here), "
