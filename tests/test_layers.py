@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     {"(package)", "errors", "precision", "runtime", "priors", "scenes", "species"},
     {"atomic", "metrics", "cli_support"},
-    {"cache", "rundir"},
+    {"cache", "rundir", "weights"},
     {"rigs"},
     {"config"},
     {"sim", "exporters"},

@@ -216,7 +216,7 @@ def test_bad_checkpoints_are_user_errors(tmp_path):
     data = npz.read_bytes()
     # truncated
     npz.write_bytes(data[: len(data) // 2])
-    with pytest.raises(UserError, match="does not match"):
+    with pytest.raises(UserError, match="do not match"):
         ckpt.load_mvae(npz)
     # a corrupt file whose hash was "fixed" still fails to parse as npz
     npz.write_bytes(b"not a zip file at all")
@@ -225,7 +225,7 @@ def test_bad_checkpoints_are_user_errors(tmp_path):
 
     meta["npz_sha256"] = hashlib.sha256(npz.read_bytes()).hexdigest()
     js.write_text(json.dumps(meta))
-    with pytest.raises(UserError, match="not a readable"):
+    with pytest.raises(UserError, match="cannot be read"):
         ckpt.load_mvae(npz)
     # NaN weights
     with torch.no_grad():
@@ -237,7 +237,7 @@ def test_bad_checkpoints_are_user_errors(tmp_path):
     (tmp_path / "nan.json").write_text("{broken")
     with pytest.raises(UserError):
         ckpt.load_mvae(tmp_path / "nan.npz")
-    with pytest.raises(UserError, match="does not exist"):
+    with pytest.raises(UserError, match="not found"):
         ckpt.load_mvae(tmp_path / "missing.npz")
     npz, js = ckpt.save_mvae(tmp_path / "ok", tiny_model())
     meta = json.loads(js.read_text())

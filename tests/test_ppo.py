@@ -3,6 +3,7 @@ seeded problem (with a control that must not pass), the normaliser, and checkpoi
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -280,6 +281,16 @@ def test_checkpoint_round_trip_resumes_identically(tmp_path):
         assert torch.equal(a, b)
 
 
+def test_checkpoint_keeps_extra_arrays_with_the_learner(tmp_path):
+    env = TargetEnv(num_agents=4)
+    ppo = PPO.for_env(env, PPOConfig(num_steps=2))
+    disc = {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "step": np.array(7)}
+    path = save_checkpoint(tmp_path / "c.npz", ppo, {"update": 3}, extra_arrays=disc)
+    extra, arrays = load_checkpoint(path, PPO.for_env(env, PPOConfig(num_steps=2)), with_arrays=True)
+    assert extra == {"update": 3} and sorted(arrays) == ["step", "w"]
+    assert np.array_equal(arrays["w"], disc["w"]) and int(arrays["step"]) == 7
+
+
 def test_checkpoint_errors_are_user_errors(tmp_path):
     env = TargetEnv(num_agents=4)
     ppo = PPO.for_env(env, PPOConfig(num_steps=2))
@@ -294,12 +305,22 @@ def test_checkpoint_errors_are_user_errors(tmp_path):
     with pytest.raises(UserError, match="does not fit"):
         load_checkpoint(path, wide)
     # an npz from a different save than its JSON
+    with torch.no_grad():
+        ppo.model.log_std.add_(0.5)
     other = save_checkpoint(tmp_path / "d.npz", ppo, {})
     path.write_bytes(other.read_bytes())
-    with pytest.raises(UserError, match="different saves"):
+    with pytest.raises(UserError, match="do not match"):
         load_checkpoint(path, ppo)
     # truncated npz
     path.write_bytes(other.read_bytes()[:100])
+    with pytest.raises(UserError, match="do not match"):
+        load_checkpoint(path, ppo)
+    # an unreadable npz whose hash was updated to match
+    garbage = b"PK not a zip archive"
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["npz_sha256"] = hashlib.sha256(garbage).hexdigest()
+    path.write_bytes(garbage)
+    path.with_suffix(".json").write_text(json.dumps(meta))
     with pytest.raises(UserError, match="cannot be read"):
         load_checkpoint(path, ppo)
     # corrupt JSON

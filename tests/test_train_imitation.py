@@ -70,7 +70,7 @@ def test_cbil_train_logs_the_discriminator_and_resumes_after_a_kill(inputs, tmp_
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 240
     while time.time() < deadline:
-        if (out / "log.csv").is_file() and len(_rows(out / "log.csv")) >= 3 and (out / "discriminator.npz").is_file():
+        if (out / "log.csv").is_file() and len(_rows(out / "log.csv")) >= 3 and (out / "checkpoint.json").is_file():
             break
         if proc.poll() is not None:
             pytest.fail(f"training exited early: {proc.stderr.read()[-2000:]}")

@@ -43,8 +43,6 @@ clip 0.2, gamma 0.99, entropy 5e-4, 3 epochs, horizon 64, 4x128 actor and critic
 from __future__ import annotations
 
 import dataclasses
-import json
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,13 +51,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..atomic import atomic_path
+from ..weights import read_weights, write_weights
 from ..errors import UserError
 from .networks import ActorCritic, clip_action
 from .normalize import ReturnScaler, RunningMeanStd
 
 CHECKPOINT_FORMAT = "cbil-ppo-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: the weights format (hash in place of a token; extra arrays)
 
 
 @dataclass(frozen=True)
@@ -592,57 +590,33 @@ def _unflatten(skel: Any, arrays) -> Any:
     return skel
 
 
-def _sidecar(path: Path) -> Path:
-    return path.with_suffix(".json")
+def save_checkpoint(path: str | Path, ppo: PPO, extra: dict | None = None,
+                    extra_arrays: dict[str, np.ndarray] | None = None) -> Path:
+    """Write ``path`` (.npz, arrays) and ``path`` with .json (structure, config, ``extra``) in the
+    project's weights format (``cbil_taichi/weights.py``: each file atomic, the .json carrying the
+    .npz's hash, so a pair torn by a crash between the two renames is caught on load).
 
-
-def save_checkpoint(path: str | Path, ppo: PPO, extra: dict | None = None) -> Path:
-    """Write ``path`` (.npz, arrays) and ``path`` with .json (structure, config, ``extra``).
-
-    Each file is written atomically; both carry the same random token so a pair torn by a crash
-    between the two renames is detected on load. ``extra`` must be JSON-serialisable.
+    ``extra`` must be JSON-serialisable; ``extra_arrays`` (say a discriminator's state) are saved in the
+    same .npz under ``extra/``, so that they can never be from another save than the learner's.
     """
     path = Path(path)
     if path.suffix != ".npz":
         raise UserError(f"checkpoint path {path} must end in .npz")
     arrays: dict[str, np.ndarray] = {}
     skeleton = _flatten(ppo.state_dict(), "ppo", arrays)
-    token = uuid.uuid4().hex
-    arrays["__token__"] = np.array(token)
-    meta = {"format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_VERSION, "token": token,
-            "state": skeleton, "extra": extra or {}}
-    text = json.dumps(meta, indent=1, allow_nan=True)  # fail before writing if extra is not JSON
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-    with atomic_path(_sidecar(path)) as tmp:
-        tmp.write_text(text)
+    for key, value in (extra_arrays or {}).items():
+        arrays[f"extra/{key}"] = value
+    write_weights(path, arrays, {"state": skeleton, "extra": extra or {}}, format=CHECKPOINT_FORMAT,
+                  version=CHECKPOINT_VERSION, allow_nan=True)
     return path
 
 
-def load_checkpoint(path: str | Path, ppo: PPO) -> dict:
-    """Restore ``ppo`` from ``save_checkpoint`` files; returns ``extra``. Problems: UserError."""
+def load_checkpoint(path: str | Path, ppo: PPO, with_arrays: bool = False):
+    """Restore ``ppo`` from ``save_checkpoint`` files; returns ``extra`` (and the ``extra_arrays`` when
+    ``with_arrays``). Problems: UserError."""
     path = Path(path)
-    side = _sidecar(path)
-    for p in (path, side):
-        if not p.is_file():
-            raise UserError(f"checkpoint file {p} not found; pass the .npz written by training "
-                            f"(its .json must sit beside it)")
-    try:
-        meta = json.loads(side.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise UserError(f"checkpoint metadata {side} is not valid JSON ({exc}); re-save the checkpoint")
-    if meta.get("format") != CHECKPOINT_FORMAT or meta.get("format_version") != CHECKPOINT_VERSION:
-        raise UserError(f"{side} is not a version-{CHECKPOINT_VERSION} {CHECKPOINT_FORMAT} "
-                        f"(found {meta.get('format')!r} v{meta.get('format_version')!r}); re-save it")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile.BadZipFile, ValueError, EOFError, OSError ...
-        raise UserError(f"checkpoint {path} cannot be read ({type(exc).__name__}: "
-                        f"{str(exc).splitlines()[0] if str(exc) else ''}); re-save it or use another") from None
-    if "__token__" not in arrays or str(arrays["__token__"]) != meta.get("token"):
-        raise UserError(f"checkpoint {path} and {side.name} come from different saves; re-save the checkpoint")
+    arrays, meta = read_weights(path, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION,
+                                what="checkpoint", fix="re-save it or start a new run")
     try:
         state = _unflatten(meta["state"], arrays)
         ppo.load_state_dict(state)
@@ -650,7 +624,10 @@ def load_checkpoint(path: str | Path, ppo: PPO) -> dict:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UserError(f"checkpoint {path} does not fit this learner ({msg}); "
                         f"use the same observation/action sizes and network config") from None
-    return meta.get("extra", {})
+    extra = meta.get("extra", {})
+    if not with_arrays:
+        return extra
+    return extra, {k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")}
 
 
 __all__ = ["PPOConfig", "PPO", "RolloutBuffer", "compute_gae", "explained_variance", "rollout",

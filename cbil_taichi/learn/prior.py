@@ -41,8 +41,6 @@ then differ from "float32" by about 1e-7 (``mode`` says which arithmetic a call 
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
-import json
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -52,8 +50,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..atomic import atomic_path
 from ..errors import UserError
+from ..weights import read_meta, read_weights, write_weights
 from .networks import ACTIVATIONS, ActorCritic
 from .normalize import RunningMeanStd
 from ..precision import resolve
@@ -63,14 +61,6 @@ PRIOR_FORMAT_VERSION = 1
 REQUIRED_METADATA = ("task", "species", "obs_layout", "obs_layout_version")
 _DERIVED = ("format", "format_version", "obs_dim", "act_dim", "hidden", "activation", "normalization",
             "action", "created", "npz_sha256")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _paths(path: str | Path) -> tuple[Path, Path]:
@@ -124,8 +114,6 @@ def export_prior(path_npz: str | Path, ppo_or_actor, normaliser: RunningMeanStd 
         raise ValueError(f"normaliser has shape {arrays['obs_mean'].shape}, the actor takes {model.obs_dim}")
 
     meta = {
-        "format": PRIOR_FORMAT,
-        "format_version": PRIOR_FORMAT_VERSION,
         "task": metadata["task"],
         "species": metadata["species"],
         "obs_layout": metadata["obs_layout"],
@@ -142,15 +130,7 @@ def export_prior(path_npz: str | Path, ppo_or_actor, normaliser: RunningMeanStd 
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
     meta.update({k: v for k, v in metadata.items() if k not in meta})
-    json.dumps(meta, allow_nan=False)  # fail before writing anything if metadata is not JSON
-
-    npz_path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(npz_path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        meta["npz_sha256"] = _sha256(tmp)
-    with atomic_path(json_path) as tmp:
-        tmp.write_text(json.dumps(meta, indent=2, allow_nan=False) + "\n")
+    write_weights(npz_path, arrays, meta, format=PRIOR_FORMAT, version=PRIOR_FORMAT_VERSION)
     return npz_path
 
 
@@ -397,21 +377,7 @@ def load_prior(path: str | Path) -> Prior:
     """Load and validate a prior written by ``export_prior``; every problem is a one-line UserError."""
     npz_path, json_path = _paths(path)
     fix = "re-export it with export_prior (cbil train) or pass another prior"
-    for p in (npz_path, json_path):
-        if not p.is_file():
-            raise UserError(f"motion prior file {p} not found; the .npz and its .json must sit together")
-    try:
-        meta = json.loads(json_path.read_text())
-        if not isinstance(meta, dict):
-            raise ValueError("top level is not an object")
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UserError(f"motion prior metadata {json_path} is not valid JSON "
-                        f"({str(exc).splitlines()[0]}); {fix}") from None
-    if meta.get("format") != PRIOR_FORMAT:
-        raise UserError(f"{json_path} is not a motion prior (format {meta.get('format')!r}); {fix}")
-    if meta.get("format_version") != PRIOR_FORMAT_VERSION:
-        raise UserError(f"motion prior {json_path} has format version {meta.get('format_version')!r}, "
-                        f"this cbil-taichi reads version {PRIOR_FORMAT_VERSION}; {fix}")
+    meta = read_meta(npz_path, format=PRIOR_FORMAT, version=PRIOR_FORMAT_VERSION, what="motion prior", fix=fix)
     required = ("obs_dim", "act_dim", "hidden", "activation", "normalization", "npz_sha256",
                 *REQUIRED_METADATA)
     missing = [k for k in required if k not in meta]
@@ -440,15 +406,8 @@ def load_prior(path: str | Path) -> Prior:
     if meta["activation"] not in ACTIVATIONS:
         raise UserError(f"motion prior {json_path} uses activation {meta['activation']!r}, "
                         f"expected one of {sorted(ACTIVATIONS)}; {fix}")
-    if _sha256(npz_path) != meta["npz_sha256"]:
-        raise UserError(f"motion prior weights {npz_path} do not match {json_path.name} "
-                        f"(changed, truncated or from another export); {fix}")
-    try:
-        with np.load(npz_path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # BadZipFile, EOFError, ValueError (object arrays), OSError
-        raise UserError(f"motion prior weights {npz_path} cannot be read "
-                        f"({type(exc).__name__}); {fix}") from None
+    arrays, _ = read_weights(npz_path, format=PRIOR_FORMAT, version=PRIOR_FORMAT_VERSION, what="motion prior",
+                             fix=fix)
 
     sizes = [obs_dim, *hidden, act_dim]
     expected = {}

@@ -4,8 +4,9 @@ A run folder holds::
 
     run.json          what the run is (task, species, sizes, seed, PPO config, layout): checked on --resume
     log.csv           one row per PPO update: steps, seconds, rewards and every reward term, losses
-    checkpoint.npz    PPO state (+ .json), written atomically every ``checkpoint_seconds``
-    discriminator.npz with --method cbil|amp: D, its optimiser and replay buffer, beside each checkpoint
+    checkpoint.npz    PPO state (+ .json; the weights format of cbil_taichi/weights.py), written atomically
+                      every ``checkpoint_seconds``; with --method cbil|amp it also holds D, its optimiser
+                      and replay buffer (under extra/), so that learner and discriminator are one save
     reference.npz     with --method cbil|amp: the reference transitions and the clusters (reused on --resume)
     imitation.json    with --method cbil|amp: references and their time blocks, K, frequencies, centres
     prior.npz/.json   the exported motion prior (weights, normalisation, metadata), at the end
@@ -138,7 +139,6 @@ class Trainer:
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
         self.log_path = self.out / "log.csv"
         self.checkpoint_path = self.out / "checkpoint.npz"
-        self.disc_path = self.out / "discriminator.npz"
         self.log = CsvLog(self.log_path, LOG_FIELDS, extra=True)
         self.elapsed = 0.0
         self.teacher = None
@@ -181,12 +181,11 @@ class Trainer:
             if diffs:
                 raise UserError(f"--resume: the run in {self.out} differs in {', '.join(diffs)}; "
                                 "resume it with its own settings or choose another --out")
-            extra = load_checkpoint(self.checkpoint_path, self.ppo)
+            extra, disc_arrays = load_checkpoint(self.checkpoint_path, self.ppo, with_arrays=True)
             if self.imitation is not None:
-                if not self.disc_path.is_file():
-                    raise UserError(f"--resume: {self.disc_path} is missing; start a new run")
-                with np.load(self.disc_path, allow_pickle=False) as data:
-                    self.imitation.learner.load_arrays({k: data[k] for k in data.files})
+                if not disc_arrays:
+                    raise UserError(f"--resume: {self.checkpoint_path} holds no discriminator; start a new run")
+                self.imitation.learner.load_arrays(disc_arrays)
             self.elapsed = float(extra.get("seconds", 0.0))
             self.log.truncate("update", int(extra.get("update", 0)))
             self.env.rng = np.random.default_rng([self.run.seed, int(extra.get("update", 0))])
@@ -283,10 +282,7 @@ class Trainer:
         return row
 
     def save_checkpoint(self, seconds: float) -> None:
-        if self.imitation is not None:
-            with atomic_path(self.disc_path) as tmp:
-                with open(tmp, "wb") as fh:
-                    np.savez(fh, **self.imitation.learner.arrays())
+        disc = None if self.imitation is None else self.imitation.learner.arrays()
         save_checkpoint(self.checkpoint_path, self.ppo, {"update": self.ppo.num_updates, "seconds": seconds,
-                                                         "agent_steps": self.ppo.global_step})
+                                                         "agent_steps": self.ppo.global_step}, extra_arrays=disc)
 

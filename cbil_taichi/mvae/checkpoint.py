@@ -1,4 +1,5 @@
-"""Checkpoints without pickles: arrays in ``<name>.npz`` plus a JSON sidecar ``<name>.json``.
+"""MVAE weights and training checkpoints in the project's weights format (``cbil_taichi/weights.py``):
+arrays in ``<name>.npz`` (no pickles) plus a JSON sidecar ``<name>.json``.
 
 * The ``.npz`` holds every tensor as a plain array (``np.savez``, loaded with ``allow_pickle=False``):
   ``model/<state_dict key>`` for the weights, and for training checkpoints ``optim/<i>/<key>``
@@ -8,17 +9,12 @@
   (the hash of the companion ``.npz``, so a torn pair or a truncated file is caught) and whatever
   metadata the caller adds (metrics, data sources, the command line, training step ...).
 
-Both files are written atomically (temporary file + ``os.replace``): the ``.npz`` first, the
-``.json`` last, so a crash in between leaves a pair whose hash does not match, which loading reports.
 Loading validates the config, the set of keys and every shape, and rejects NaN or infinite weights;
 every problem is a one-line :class:`UserError`.
 """
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import math
 import os
 from pathlib import Path
@@ -28,19 +24,15 @@ import numpy as np
 import torch
 
 from .. import __version__
-from ..atomic import atomic_path
 from ..errors import UserError
+from ..weights import read_weights, weight_paths, write_weights
 from .model import MaskedVideoAutoEncoder, MVAEConfig
 
 CHECKPOINT_FORMAT = "cbil-mvae"
 CHECKPOINT_FORMAT_VERSION = 1
 
 
-def pair_paths(path: str | os.PathLike) -> tuple[Path, Path]:
-    """``x``, ``x.npz`` or ``x.json`` -> (``x.npz``, ``x.json``)."""
-    path = Path(path)
-    stem = path.with_suffix("") if path.suffix in (".npz", ".json") else path
-    return stem.with_name(stem.name + ".npz"), stem.with_name(stem.name + ".json")
+pair_paths = weight_paths
 
 
 def _jsonable(value: Any) -> Any:
@@ -64,49 +56,16 @@ def _jsonable(value: Any) -> Any:
 
 
 def write_pair(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> tuple[Path, Path]:
-    """Write ``arrays`` to ``<path>.npz`` and ``meta`` (+ format fields, hash) to ``<path>.json``, atomically."""
-    npz_path, json_path = pair_paths(path)
-    npz_path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(buf, **{k: np.ascontiguousarray(v) for k, v in arrays.items()})
-    data = buf.getvalue()
-    meta = dict(_jsonable(meta))
-    meta.update(format=CHECKPOINT_FORMAT, format_version=CHECKPOINT_FORMAT_VERSION, version=__version__,
-                npz_sha256=hashlib.sha256(data).hexdigest())
-    text = json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n"
-    with atomic_path(npz_path) as tmp:
-        tmp.write_bytes(data)
-    with atomic_path(json_path) as tmp:
-        tmp.write_text(text)
-    return npz_path, json_path
+    """Write ``arrays`` and ``meta`` (+ the package version) as ``<path>.npz`` / ``<path>.json``, atomically."""
+    return write_weights(path, arrays, {**_jsonable(meta), "version": __version__}, format=CHECKPOINT_FORMAT,
+                         version=CHECKPOINT_FORMAT_VERSION)
 
 
 def read_pair(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read a pair written by :func:`write_pair`; any damage is a UserError naming the file."""
-    npz_path, json_path = pair_paths(path)
-    for p in (npz_path, json_path):
-        if not p.is_file():
-            raise UserError(f"checkpoint file {p} does not exist; train one with `cbil train-mvae`")
-    try:
-        meta = json.loads(json_path.read_text())
-        if not isinstance(meta, dict):
-            raise ValueError("not a JSON object")
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UserError(f"{json_path} is not a readable checkpoint sidecar ({exc}); retrain or restore it") from exc
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise UserError(f"{json_path} is not an MVAE checkpoint (format {meta.get('format')!r})")
-    if meta.get("format_version") != CHECKPOINT_FORMAT_VERSION:
-        raise UserError(f"{json_path}: checkpoint format {meta.get('format_version')} is not "
-                        f"{CHECKPOINT_FORMAT_VERSION}; retrain it with this version")
-    data = npz_path.read_bytes()
-    if hashlib.sha256(data).hexdigest() != meta.get("npz_sha256"):
-        raise UserError(f"{npz_path} does not match {json_path.name} (truncated, corrupt or from another run); "
-                        "retrain or restore both files")
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # zip and format errors all mean a damaged file
-        raise UserError(f"{npz_path} is not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
+    npz_path, _ = pair_paths(path)
+    arrays, meta = read_weights(path, format=CHECKPOINT_FORMAT, version=CHECKPOINT_FORMAT_VERSION,
+                                what="MVAE checkpoint", fix="train one with `cbil train-mvae` or restore both files")
     for key, arr in arrays.items():
         if arr.dtype.kind == "f" and not np.isfinite(arr).all():
             raise UserError(f"{npz_path}: array {key} contains NaN or infinite values; the run diverged, "
