@@ -130,7 +130,7 @@ def school_gltf(cache: "AnimationCache", rig: "Rig", swim: Any) -> tuple[dict, b
     j_count = rig.num_joints
     parents = rig.parent_indices
     ids = np.asarray(cache.ids)
-    names = [f"fish_{int(i):04d}" for i in ids]
+    names = [f"{rig.agent}_{int(i):04d}" for i in ids]
     leaves = [_identifier(name.rpartition("/")[2]) for name in rig.joint_names]
 
     # --- shared mesh data, and each fish's countershaded colours --------------------------------------

@@ -136,7 +136,8 @@ def write_school_usd(
     """Write the shot ``out_path`` and its rig asset beside it; return ``[shot, rig asset]``.
 
     ``cache`` gives each fish's transform (``positions``, ``orientations`` (w, x, y, z) body -> world,
-    ``body_lengths`` as uniform scale), ``ids`` (prim names ``fish_<id>`` and ``primvars:fishId``) and
+    ``body_lengths`` as uniform scale), ``ids`` (prim names ``<rig.agent>_<id>``: fish_0007, bird_0007; and
+    ``primvars:fishId``) and
     ``colors`` (``primvars:displayColor``). ``skel_anim`` is the rigs' SkeletalAnimation: ``translations``
     [T, N, J, 3], ``rotations`` [T, N, J, 4] (w, x, y, z, local joint rotations), ``scales`` [T, N, J, 3].
     Frame ``t`` is time code ``t``; the stage's timeCodesPerSecond and framesPerSecond are ``cache.fps``.
@@ -446,7 +447,7 @@ def _build_shot_layer(cache: "AnimationCache", rig: "Rig", anim: Any, fish_scope
     # --- prims and attribute specs (outside the change block) ------------------------------------------
     fish_attrs = []
     for i in range(n):
-        fish = _prim(scope_prim, f"fish_{int(ids[i]):04d}", "SkelRoot")
+        fish = _prim(scope_prim, f"{rig.agent}_{int(ids[i]):04d}", "SkelRoot")
         fish.referenceList.Prepend(Sdf.Reference(rig_asset))
         translate = _attr(fish, "xformOp:translate", Sdf.ValueTypeNames.Float3)
         orient = _attr(fish, "xformOp:orient", Sdf.ValueTypeNames.Quatf)

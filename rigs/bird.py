@@ -327,6 +327,6 @@ def build_bird_rig(params: BirdRigParams = BirdRigParams(), name: str = "bird") 
     for j, par in enumerate(parents):
         bind_world[j, 3, :3] = jpos[j]
         rest_local[j, 3, :3] = jpos[j] - (jpos[par] if par >= 0 else 0.0)
-    return Rig(name=name, points=points, faces=np.asarray(merged.faces), normals=np.asarray(merged.vertex_normals),
+    return Rig(name=name, agent="bird", points=points, faces=np.asarray(merged.faces), normals=np.asarray(merged.vertex_normals),
                joint_names=tuple(names), rest_local=rest_local, bind_world=bind_world,
                joint_x=jpos[:, 0], skin_indices=idx, skin_weights=wts, parts=tuple(parts))

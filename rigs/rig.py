@@ -41,6 +41,8 @@ class Rig:
     """[V, K<=4] float32 weights >= 0, each row summing to 1."""
     parts: tuple[tuple[str, int, int], ...] = ()
     """Optional named vertex ranges (name, start, stop), e.g. ("caudal_fin", 900, 1180)."""
+    agent: str = "fish"
+    """What one instance of the rig is, as exports name each one: ``fish_0007``, ``bird_0007``."""
 
     def __post_init__(self) -> None:
         coerce = {
@@ -84,6 +86,7 @@ class Rig:
             if not cond:
                 raise ValueError(f"Rig {self.name!r}: {msg}")
 
+        need(self.agent.isidentifier(), f"agent must be a name usable in a prim path, got {self.agent!r}")
         need(self.points.ndim == 2 and self.points.shape[1] == 3 and v > 0, f"points must be [V, 3], got {self.points.shape}")
         need(self.normals.shape == (v, 3), f"normals must be {(v, 3)}, got {self.normals.shape}")
         need(self.faces.ndim == 2 and self.faces.shape[1] == 3 and self.faces.shape[0] > 0,

@@ -31,6 +31,7 @@ def _usd_birds(path):
         frames = range(start, end + 1)
         q = [ori.Get(t) for t in frames]
         birds.append({
+            "name": prim.GetName(),
             "translate": np.array([tuple(tr.Get(t)) for t in frames]),
             "orient": np.array([[x.GetReal(), *x.GetImaginary()] for x in q]),
             "scale": scale,
@@ -267,6 +268,7 @@ def test_birds_flock_example(tmp_path):
     assert main(["--out", str(out), "--birds", "60", "--seconds", "5"]) == 0
     birds = _usd_birds(out)
     assert len(birds) == 60
+    assert sorted(b["name"] for b in birds) == [f"bird_{i:04d}" for i in range(60)]
     cage = default_cage(load_species("jackdaw"))
     for bird in birds:
         y = bird["translate"][:, 1]

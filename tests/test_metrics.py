@@ -276,14 +276,37 @@ def test_collective_statistics_and_compare():
     # a straight polarised school against the mill: far apart on every statistic
     school = mill[:1] + np.arange(120)[:, None, None] / FPS * np.array([0.4, 0.0])
     other = compare_collective(collective_statistics(school, FPS, 0.1), stats)
-    assert other["polarisation"] > 0.99 and other["milling"] > 0.99 and other["turning_rate"] > 0.99
+    # (one of the mill's 120 polarisation samples lies above its window, in the overflow cell the
+    # straight school fills: 0.965)
+    assert other["polarisation"] > 0.95 and other["milling"] > 0.99 and other["turning_rate"] > 0.99
     assert all(0.0 <= v <= 1.0 for v in other.values())
     edges = reference_edges(stats, bins=10)
-    np.testing.assert_allclose(edges["polarisation"], np.linspace(0, 1, 11))
+    assert len(edges["milling"]) == 11 and edges["milling"][-1] == 1.0
     # default: floor(sqrt(n)) bins of the reference's own sample count (120 frames, 1200 speeds)
     default = reference_edges(stats)
     assert len(default["polarisation"]) == 10 + 1 and len(default["speed"]) == 34 + 1
     assert edges["speed"][0] == 0.0 and edges["speed"][-1] == pytest.approx(1.5 * np.quantile(stats["speed"], 0.99))
+
+
+def test_unit_statistics_get_a_window_as_wide_as_the_reference_needs():
+    rng = np.random.default_rng(0)
+    spread = {"polarisation": rng.uniform(0.0, 1.0, 400), "milling": rng.uniform(0.0, 0.4, 400)}
+    e = reference_edges(spread, bins=8)
+    np.testing.assert_allclose(e["polarisation"], np.linspace(0, 1, 9), atol=0.02)  # the whole interval
+    assert e["milling"][0] == 0.0 and e["milling"][-1] == pytest.approx(1.5 * np.quantile(spread["milling"], 0.99))
+    # a flock between 0.982 and 0.992 (the jackdaw tracks): 0.999 and 0.99 no longer share a bin
+    flock = {"polarisation": rng.uniform(0.982, 0.992, 400)}
+    e = reference_edges(flock, bins=14)["polarisation"]
+    q01 = np.quantile(flock["polarisation"], 0.01)
+    assert e[0] == pytest.approx(1 - 1.5 * (1 - q01)) and e[-1] == 1.0
+    assert np.searchsorted(e, 0.999) != np.searchsorted(e, 0.99)
+    tight = {"polarisation": np.full(50, 0.9999)}
+    assert np.searchsorted(e, 0.9999) - 1 == len(e) - 2  # (the top bin)
+    far = compare_collective(tight, flock)["polarisation"]
+    close = compare_collective({"polarisation": rng.uniform(0.982, 0.992, 400)}, flock)["polarisation"]
+    assert far > 0.9 and close < 0.1
+    # a reference at one value: the whole interval
+    np.testing.assert_allclose(reference_edges({"milling": np.ones(20)}, bins=4)["milling"], np.linspace(0, 1, 5))
 
 
 def test_collective_bad_arguments():

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from .divergence import DEFAULT_SMOOTHING, auto_cells, js_divergence
+from .divergence import DEFAULT_SMOOTHING, auto_cells, js_from_counts
 
 #: below this speed (body lengths per second) a fish's direction of motion is noise: no heading
 DEFAULT_MIN_SPEED_BL = 0.05
@@ -43,7 +43,8 @@ DEFAULT_MIN_SPEED_BL = 0.05
 STATISTICS = ("polarisation", "milling", "nearest_neighbour_distance", "speed", "turning_rate")
 #: statistics that live on [0, 1] by construction
 UNIT_RANGE = ("polarisation", "milling")
-#: the upper edge of an unbounded statistic is this many times its reference 99th percentile
+#: the upper edge of an unbounded statistic is this many times its reference 99th percentile (and a
+#: statistic on [0, 1] is given the same margin from both ends)
 EDGE_EXTENSION = 1.5
 #: the reference quantile that :data:`EDGE_EXTENSION` scales
 EDGE_QUANTILE = 0.99
@@ -274,8 +275,11 @@ def _finite_1d(x, what: str) -> np.ndarray:
 def reference_edges(reference_stats: dict, bins: int | None = None) -> dict[str, np.ndarray]:
     """Bin edges per statistic, fixed by the reference alone: ``bins`` equal bins (default
     :func:`~cbil_taichi.metrics.divergence.auto_cells` of the reference's sample count: floor(sqrt(n)),
-    2 to 50) on [0, 1] for polarisation and milling, on ``[0, 1.5 * q99]`` for the others (``q99`` the
-    reference's 99th percentile; the lower edge is the reference minimum if that is negative)."""
+    2 to 50) on ``[0, 1.5 * q99]`` for the unbounded statistics (``q99`` the reference's 99th percentile;
+    the lower edge is the reference minimum if that is negative), and for polarisation and milling, which
+    live on [0, 1], the same rule from both ends of the interval: ``[1 - 1.5 (1 - q01), 1.5 q99]`` cut to
+    [0, 1]. A school whose order spreads over [0, 1] gets [0, 1]; a flock that keeps its polarisation
+    between 0.98 and 0.99 gets bins fine enough to tell 0.99 from 0.9999 (on [0, 1] both fall in one)."""
     if bins is not None and (isinstance(bins, bool) or int(bins) != bins or int(bins) < 1):
         raise ValueError(f"bins must be a positive integer, got {bins!r}")
     if not isinstance(reference_stats, dict) or not reference_stats:
@@ -285,7 +289,11 @@ def reference_edges(reference_stats: dict, bins: int | None = None) -> dict[str,
         ref = _finite_1d(samples, f"reference_stats[{name!r}]")
         k = int(bins) if bins is not None else auto_cells(ref.size, ref.size)
         if name in UNIT_RANGE:
-            lo, hi = 0.0, 1.0
+            q01, q99 = (float(q) for q in np.quantile(ref, [1.0 - EDGE_QUANTILE, EDGE_QUANTILE]))
+            lo = max(0.0, 1.0 - EDGE_EXTENSION * (1.0 - q01))
+            hi = min(1.0, EDGE_EXTENSION * q99)
+            if not hi > lo:  # a reference at one value: the whole interval
+                lo, hi = 0.0, 1.0
         else:
             lo = min(0.0, float(ref.min()))
             hi = EDGE_EXTENSION * float(np.quantile(ref, EDGE_QUANTILE))
@@ -300,7 +308,9 @@ def compare_collective(generated_stats: dict, reference_stats: dict, bins: int |
     """JS divergence (bits, [0, 1]) between the generated and reference samples of every statistic in
     ``reference_stats`` (dicts as :func:`collective_statistics` returns), on the edges of
     :func:`reference_edges`: fixed by the reference alone, so several methods compared with one
-    reference share them; values beyond the edges are clipped into the end bins."""
+    reference share them. Values below the first edge or above the last fall in two overflow cells of
+    their own (not into the end bins, where the reference has mass): a school far outside the
+    reference's range scores near 1."""
     if not isinstance(generated_stats, dict):
         raise ValueError("generated_stats must be a dict of statistic name -> samples")
     edges = reference_edges(reference_stats, bins)
@@ -310,5 +320,12 @@ def compare_collective(generated_stats: dict, reference_stats: dict, bins: int |
             raise ValueError(f"generated_stats lacks {name!r}, which reference_stats has")
         gen = _finite_1d(generated_stats[name], f"generated_stats[{name!r}]")
         ref = _finite_1d(reference_stats[name], f"reference_stats[{name!r}]")
-        out[name] = js_divergence(gen, ref, edges=e, smoothing=smoothing)
+        out[name] = js_from_counts(_overflow_counts(gen, e), _overflow_counts(ref, e), smoothing)
     return out
+
+
+def _overflow_counts(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """[below, the bins of ``edges`` (the last one closed), above] counts of ``x``."""
+    inside = x[(x >= edges[0]) & (x <= edges[-1])]
+    return np.concatenate([[np.sum(x < edges[0])], np.histogram(inside, bins=edges)[0],
+                           [np.sum(x > edges[-1])]]).astype(np.float64)
