@@ -103,6 +103,21 @@ def shipped_prior(task: str, species: str | None = None) -> Path:
     return path
 
 
+def shipped_tasks(species: str) -> list[str]:
+    """Tasks that have a motion prior shipped for ``species`` in cbil_taichi/priors/ (from their .json), sorted."""
+    import json
+
+    tasks = set()
+    for meta_path in Path(str(resources.files("cbil_taichi.priors"))).glob("*.json"):
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(meta, dict) and meta.get("species") == species and isinstance(meta.get("task"), str):
+            tasks.add(meta["task"])
+    return sorted(tasks)
+
+
 def build_controller(settings: ShotSettings, task: TaskConfig, prior):
     """The controller for a shot (``controllers.registry.shot_controller``); ``prior`` is the loaded
     prior for 'learned'. In a reference scene the rules measure their metre lengths in the species'
@@ -234,7 +249,8 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         from .exporters.preview import write_preview
 
         cage = shot_cage(settings, species)
-        written.append(write_preview(settings.preview, cache, cage.half_extents, cage.shape == "cylinder"))
+        written.append(write_preview(settings.preview, cache, cage.half_extents, cage.shape == "cylinder",
+                                     bottom_y=cage.bounds_y(species.kind)[0]))
     t2 = time.perf_counter()
     widened = shot_cage(settings, species)
     if settings.scene is None and settings.cage == CageConfig() and widened != shot_cage(
@@ -414,6 +430,12 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
         prior = load_prior(settings.prior or shipped_prior(settings.task, species.name))
+        if settings.prior is None and prior.metadata.get("species") != species.name:
+            tasks = shipped_tasks(species.name)
+            have = (f"{species.name} has priors for --task {', '.join(tasks)}" if tasks
+                    else f"none is shipped for {species.name}")
+            raise UserError(f"no shipped motion prior for {settings.task} with {species.name} ({have}); pass "
+                            + (f"--task {tasks[0]}, " if tasks else "") + "--prior P or --controller rules")
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
     shot_cage(settings, species)  # configs validate when made: these raise on bad input
     SimConfig(num_agents=settings.fish, seed=settings.seed)

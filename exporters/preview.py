@@ -16,22 +16,24 @@ from cbil_taichi.errors import UserError
 from cbil_taichi.rigs.skinning import quat_to_matrix
 
 def write_preview(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
-                  cylinder: bool = True) -> Path:
-    """The preview its extension asks for: .mp4 a video, anything else a PNG."""
+                  cylinder: bool = True, bottom_y: float | None = None) -> Path:
+    """The preview its extension asks for: .mp4 a video, anything else a PNG. ``bottom_y``: the world y of
+    the volume's floor (default ``-2 * half height``: fish under a surface at y = 0; birds: 0, the ground)."""
     suffix = Path(path).suffix.lower()
     if suffix == ".mp4":
-        return write_preview_video(path, cache, cage_half_extents, cylinder)
-    return write_preview_png(path, cache, cage_half_extents, cylinder)
+        return write_preview_video(path, cache, cage_half_extents, cylinder, bottom_y=bottom_y)
+    return write_preview_png(path, cache, cage_half_extents, cylinder, bottom_y=bottom_y)
 
 
 def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
-                      cylinder: bool = True, trail_seconds: float = 2.0, size: int = 480) -> Path:
+                      cylinder: bool = True, trail_seconds: float = 2.0, size: int = 480,
+                      bottom_y: float | None = None) -> Path:
     """Draw the last frame of ``cache`` seen from above (x right, z down) and from the side
     (x right, y up), with each fish's trail over the last ``trail_seconds``; write it atomically."""
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise UserError(f"preview {path}: use a .png file name")
-    canvas = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size).draw(cache.num_frames - 1)
+    canvas = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y).draw(cache.num_frames - 1)
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), canvas):
             raise UserError(f"could not write the preview {path}; check the folder")
@@ -39,14 +41,15 @@ def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[f
 
 
 def write_preview_video(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
-                        cylinder: bool = True, trail_seconds: float = 0.5, size: int = 480) -> Path:
+                        cylinder: bool = True, trail_seconds: float = 0.5, size: int = 480,
+                        bottom_y: float | None = None) -> Path:
     """Every frame of ``cache`` as an mp4 (mp4v) at the cache's fps, ``2 * size`` x ``size`` pixels,
     top view left and side view right, each fish with its trail over the last ``trail_seconds``;
     written atomically."""
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise UserError(f"preview {path}: use a .mp4 file name")
-    painter = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size)
+    painter = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y)
     with atomic_path(path) as tmp:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(cache.fps), (2 * size, size))
         if not writer.isOpened():
@@ -64,9 +67,11 @@ class _Painter:
 
     PAD = 0.08
 
-    def __init__(self, cache, cage_half_extents, cylinder: bool, trail_seconds: float, size: int):
+    def __init__(self, cache, cage_half_extents, cylinder: bool, trail_seconds: float, size: int,
+                 bottom_y: float | None = None):
         self.cache, self.cylinder, self.size = cache, cylinder, size
         self.half = cage_half_extents
+        self.centre_y = (-2.0 * cage_half_extents[1] if bottom_y is None else float(bottom_y)) + cage_half_extents[1]
         self.trail = max(2, int(trail_seconds * cache.fps))
         self.colors = [tuple(int(255 * c) for c in col[::-1]) for col in np.clip(cache.colors * 1.3, 0, 1)]
         self.trail_colors = [tuple(int(0.5 * c + 120) for c in col) for col in self.colors]
@@ -80,7 +85,7 @@ class _Painter:
         return np.stack([x0 + self.size / 2 + u * scale, self.size / 2 + v * scale], -1), scale
 
     def _background(self) -> np.ndarray:
-        size, (hx, hy, hz) = self.size, self.half
+        size, hx = self.size, self.half[0]
         canvas = np.full((size, 2 * size, 3), 250, np.uint8)
         for ua, va, half_u, half_v, x0, vsign in self.views:
             (c_px,), scale = self._to_px(np.array([0.0]), np.array([0.0]), half_u, half_v, x0)
@@ -96,12 +101,12 @@ class _Painter:
         return canvas
 
     def draw(self, t: int) -> np.ndarray:
-        cache, hy = self.cache, self.half[1]
+        cache = self.cache
         canvas = self.background.copy()
         pos = cache.positions[max(0, t + 1 - self.trail): t + 1]
         fwd = quat_to_matrix(cache.orientations[t])[:, 0, :]  # body +X in the world
         for ua, va, half_u, half_v, x0, vsign in self.views:
-            centre_v = 0.0 if va == 2 else -hy
+            centre_v = 0.0 if va == 2 else self.centre_y
             pts, scale = self._to_px(pos[..., ua], vsign * (pos[..., va] - centre_v), half_u, half_v, x0)
             if len(pts) > 1:
                 for i in range(cache.num_agents):

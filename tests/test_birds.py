@@ -327,3 +327,13 @@ def test_jackdaw_prior_aligns_the_flock_where_zero_actions_do_not():
     # and it stays one flock, at the real jackdaws' spacing (median 5.2 body lengths), where zero actions scatter
     assert 2.5 < prior_nn < 10.0, prior_nn
     assert zero_nn > prior_nn
+
+
+def test_a_task_without_a_prior_for_the_species_names_the_ones_that_have_one(tmp_path, capsys):
+    from cbil_taichi import cli
+
+    out = tmp_path / "j.usda"
+    assert cli.main(["simulate", "--species", "jackdaw", "--out", str(out), "--seconds", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "jackdaw has priors for --task alignment" in err, err
+    assert not out.exists() and not list(tmp_path.iterdir())

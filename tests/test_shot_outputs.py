@@ -190,3 +190,21 @@ def test_decision_period_reaches_the_learned_controller_and_bad_values_exit_2(tm
     assert simulate("--out", str(tmp_path / "y.npz"), "--fish", "6", "--seconds", "1", "--decision-period", "0") == 2
     assert "--decision-period" in capsys.readouterr().err
     assert not (tmp_path / "y.npz").exists()
+
+
+@pytest.mark.parametrize("bottom_y, y", [(None, -5.0), (0.0, 5.0)])  # fish under the surface, birds over the ground
+def test_preview_side_view_frames_the_volume(tmp_path, bottom_y, y):
+    from types import SimpleNamespace
+
+    from exporters.preview import write_preview_png
+
+    frames = 3
+    cache = SimpleNamespace(positions=np.tile(np.array([0.0, y, 0.0], np.float32), (frames, 1, 1)),
+                            orientations=np.tile(np.array([1.0, 0, 0, 0], np.float32), (frames, 1, 1)),
+                            colors=np.zeros((1, 3), np.float32), body_lengths=np.ones(1, np.float32), fps=30.0,
+                            num_frames=frames, num_agents=1)
+    png = write_preview_png(tmp_path / "p.png", cache, (10.0, 5.0, 10.0), cylinder=False, bottom_y=bottom_y)
+    side = cv2.imread(str(png))[:, 480:]
+    dark = np.argwhere(side.min(axis=-1) < 60)  # the fish's body line (the box and labels are grey)
+    dark = dark[dark[:, 0] > 40]
+    assert len(dark) and abs(dark[:, 0].mean() - 240) < 4 and abs(dark[:, 1].mean() - 240) < 30
