@@ -166,3 +166,17 @@ def test_bio_weight_replaces_w_b_in_the_training_reward(bio_weight):
     np.testing.assert_allclose(r.numpy(), (bio_weight * bio + 0.5 * task) / (bio_weight + 0.5), atol=1e-5)
     with pytest.raises(ValueError, match="bio_weight"):
         SchoolEnv(TUNA, CageConfig(), TaskConfig(name="circling"), num_envs=1, agents_per_env=3, bio_weight=-1.0)
+
+
+def test_wall_avoidance_is_measured_in_body_lengths():
+    from cbil_taichi.config import SimConfig, default_cage
+    from cbil_taichi.sim.bio import BioReward
+    from cbil_taichi.sim.school import School
+
+    for name in ("tuna", "zebrafish", "sardine"):
+        species = load_species(name)
+        school = School(species, default_cage(species), SimConfig(num_agents=2))
+        assert BioReward(school).wall_look == pytest.approx(1.5 * species.body_length), name
+    jackdaw = load_species("jackdaw")  # birds: at least a second of flight
+    bird = BioReward(School(jackdaw, default_cage(jackdaw), SimConfig(num_agents=2)))
+    assert bird.wall_look == pytest.approx(bird.cruise) and bird.cruise > 1.5 * jackdaw.body_length

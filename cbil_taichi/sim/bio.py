@@ -6,7 +6,8 @@ The mean of five terms, each in [0, 1]:
 * personal space: 1 while the nearest neighbour is in the species' comfortable band
   comfort_distance_bl = [lo, hi] body lengths, falling linearly to 0 at the collision distance below it
   and exponentially above it (0.5 with no neighbour in sight);
-* wall and surface avoidance: clearance to the nearest wall, surface or bottom over wall_look, clipped;
+* wall and surface avoidance: clearance to the nearest wall, surface or bottom over wall_look_bl body
+  lengths, clipped;
 * preferred depth: a Gaussian of the depth's distance to the species' preferred depth (birds: the
   height above the ground; walkers are always on it);
 * speed preference: a Gaussian of the speed's distance to the species' cruise speed (birds: their own,
@@ -22,9 +23,10 @@ import taichi as ti
 class BioRewardConfig:
     """Constants of r^B (DeepFoids publishes the rules, not the constants; these are ours)."""
 
-    wall_look: float = 1.5
-    """Clearance to walls, surface and bottom below which the avoidance term falls, metres (birds:
-    at least wall_look_s of flight at the cruise speed)."""
+    wall_look_bl: float = 1.5
+    """Clearance to walls, surface and bottom below which the avoidance term falls, in body lengths of
+    the species (1.5 m for a 1 m tuna, 5.6 cm for a zebrafish; birds: at least wall_look_s of flight at
+    the cruise speed). In metres this would ask a zebrafish in a 25 cm tank to keep 1.5 m from every wall."""
     wall_look_s: float = 1.0
     """Birds: the avoidance term's look-ahead in seconds at the cruise speed."""
     depth_sigma_fraction: float = 0.3
@@ -51,8 +53,8 @@ class BioReward:
         self.preferred_y = float(school.preferred_y)
         self.depth_sigma = float(config.depth_sigma_fraction * school.cage_config.depth)
         self.comfort_lo, self.comfort_hi = (float(b) for b in s.comfort_distance_bl)
-        self.wall_look = float(max(config.wall_look, config.wall_look_s * self.cruise) if school.bird
-                               else config.wall_look)
+        look = config.wall_look_bl * float(s.body_length)
+        self.wall_look = float(max(look, config.wall_look_s * self.cruise) if school.bird else look)
 
     @ti.func
     def terms(self, i):
