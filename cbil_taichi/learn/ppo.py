@@ -36,7 +36,7 @@ step's target ``r + gamma * V(s_final)`` while its ``done`` still stops the adva
 into the next episode.
 
 Defaults follow the paper and the authors' ML-Agents settings where they are stated
-(``/work/shared/notes/cbil-public-code.md`` section 4): lr 3e-4 (task; 2e-4 for imitation),
+(the ML-Agents trainer configs, ``configs/*.yaml``, of the authors' public code, github littlecobber/CBIL at ff721ee7): lr 3e-4 (task; 2e-4 for imitation),
 clip 0.2, gamma 0.99, entropy 5e-4, 3 epochs, horizon 64, 4x128 actor and critic.
 """
 

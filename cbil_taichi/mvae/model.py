@@ -9,7 +9,7 @@ The paper's MVAE (section 3.1, "Video Representation Learning"):
 * loss ``L_R + beta * D_KL`` with beta = 0.5 and the analytic Gaussian KL summed over j = 1..J.
 
 Choices made here, and where they depart from the paper or the authors' public code
-(``shared/notes/cbil-public-code.md`` section 3):
+(the python server of the authors' public code, github littlecobber/CBIL at ff721ee7):
 
 Tokens
     Tubelets of 2 frames x 8 x 8 pixels: 5 x 8 x 8 = 320 tokens of 128 binary pixels each, embedded
@@ -70,21 +70,11 @@ Loss
 Default size (:class:`MVAEConfig`), chosen for a 2-core CPU
     embed 64, depth 2, 2 heads (head dim 32), MLP ratio 2; decoder 64 wide x 2 blocks; 3.0 M
     parameters with the spatial pool (2.2 M with the mean pool), ~0.1 GFLOP per clip through the
-    encoder (320 tokens; attention over 320 tokens is half of it). The second decoder block costs
-    training steps (1,507 instead of 2,120 in the same 18 minutes) but draws the small fish of the
-    recordings better: held-out real-clip BCE ratio 0.494 against 0.503 with one block, and the
-    clockwise / counterclockwise probe 0.97 against 0.95 (README, "From video to implicit
-    states"). Encoding does not run the decoder. Measured with ``benchmarks/bench_mvae.py`` on this
-    project's 2-core Sapphire Rapids VM, which other jobs shared (the mean-pool model of then): 528 clips/s on ONE thread (52.7 GFLOP/s, 32 % of the 164 GFLOP/s
-    the same thread reached on a 1024^3 matmul), so about 1,000 clips/s on two free cores; with
-    the cores shared, two OpenMP threads were slower than one. The size suggested in the brief
-    (embed 128, depth 4, 4 heads) costs ~0.7 GFLOP per clip: ~100 clips/s on 2 cores, ten times
-    short of the >= 1,000 clips/s the imitation stage wants (every simulated clip of every PPO
-    rollout is encoded). Training: ~2.9 masked steps/s of 64 clips on one thread; on 3,180
-    synthetic 64 x 64 moving-blob clips an 8-minute, 1-thread run (22 epochs, 1,078 steps) reached a
-    test BCE of 0.070 against 0.142 for the per-pixel-mean baseline (ratio 0.49), 100 active dims,
-    and a linear probe on z told left from right motion with 100 % held-out accuracy. A GPU run can
-    use a larger config through ``--config-json``.
+    encoder (320 tokens; attention over 320 tokens is half of it). Encoding does not run the decoder.
+    The size suggested in the brief (embed 128, depth 4, 4 heads) costs ~0.7 GFLOP per clip, about
+    seven times more, and the imitation stage encodes every simulated clip of every PPO rollout. A
+    GPU run can use a larger config through ``--config-json``. Measured speeds, the choice of the
+    second decoder block and the synthetic-clip checks: docs/mvae.md.
 
 Initialisation
     The log-variance head starts at -4 (sigma = e^-2), so from the first step the decoder sees the
