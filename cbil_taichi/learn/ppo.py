@@ -35,9 +35,10 @@ truncation and not a termination (the standard trick, cf. rsl_rl / SB3), which m
 step's target ``r + gamma * V(s_final)`` while its ``done`` still stops the advantage from leaking
 into the next episode.
 
-Defaults follow the paper and the authors' ML-Agents settings where they are stated
-(the ML-Agents trainer configs, ``configs/*.yaml``, of the authors' public code, github littlecobber/CBIL at ff721ee7): lr 3e-4 (task; 2e-4 for imitation),
-clip 0.2, gamma 0.99, entropy 5e-4, 3 epochs, horizon 64, 4x128 actor and critic.
+Defaults follow the paper and the authors' ML-Agents settings where they are stated (the trainer
+configs ``configs/*.yaml`` of their public code, github littlecobber/CBIL at ff721ee7): lr 3e-4
+(task; 2e-4 for imitation), clip 0.2, gamma 0.99, entropy 5e-4, 3 epochs, horizon 64, 4x128 actor
+and critic.
 """
 
 from __future__ import annotations
@@ -51,8 +52,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..weights import read_weights, write_weights
 from ..errors import UserError
+from ..weights import read_weights, write_weights
 from .networks import ActorCritic, clip_action
 from .normalize import ReturnScaler, RunningMeanStd
 

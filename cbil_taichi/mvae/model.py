@@ -9,7 +9,7 @@ The paper's MVAE (section 3.1, "Video Representation Learning"):
 * loss ``L_R + beta * D_KL`` with beta = 0.5 and the analytic Gaussian KL summed over j = 1..J.
 
 Choices made here, and where they depart from the paper or the authors' public code
-(the python server of the authors' public code, github littlecobber/CBIL at ff721ee7):
+(its python server, github littlecobber/CBIL at ff721ee7):
 
 Tokens
     Tubelets of 2 frames x 8 x 8 pixels: 5 x 8 x 8 = 320 tokens of 128 binary pixels each, embedded
