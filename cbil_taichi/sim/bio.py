@@ -26,7 +26,7 @@ class BioRewardConfig:
     wall_look_bl: float = 1.5
     """Clearance to walls, surface and bottom below which the avoidance term falls, in body lengths of
     the species (1.5 m for a 1 m tuna, 5.6 cm for a zebrafish; birds: at least wall_look_s of flight at
-    the cruise speed). In metres this would ask a zebrafish in a 25 cm tank to keep 1.5 m from every wall."""
+    the cruise speed). A look-ahead in metres asked a 3.7 cm zebrafish to keep 40 body lengths from every wall."""
     wall_look_s: float = 1.0
     """Birds: the avoidance term's look-ahead in seconds at the cruise speed."""
     depth_sigma_fraction: float = 0.3
