@@ -21,8 +21,18 @@ def cbil(*args, cwd=ROOT):
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "rep"
-    res = cbil("report", "--out", str(out), "--quick", "--quiet")
+    """The quick report over the shipped circling priors but the amp one, so that a method without a prior
+    is a "not trained" row."""
+    import shutil
+
+    base = tmp_path_factory.mktemp("report")
+    priors = base / "priors"
+    priors.mkdir()
+    for stem in ("circling", "circling_task"):
+        for ext in (".npz", ".json"):
+            shutil.copy(ROOT / "cbil_taichi" / "priors" / (stem + ext), priors)
+    out = base / "rep"
+    res = cbil("report", "--out", str(out), "--quick", "--quiet", "--priors", str(priors))
     assert res.returncode == 0, res.stderr
     return out, res
 
