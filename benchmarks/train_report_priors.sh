@@ -86,4 +86,4 @@ for job in "${JOBS[@]}"; do
     fi
     "$job"
 done
-echo "done; regenerate the table with: cbil report --out report/"
+echo "done; regenerate the table with: cbil report --out report/ --data $DATA"

@@ -32,7 +32,8 @@ def quick(tmp_path_factory):
         for ext in (".npz", ".json"):
             shutil.copy(ROOT / "cbil_taichi" / "priors" / (stem + ext), priors)
     out = base / "rep"
-    res = cbil("report", "--out", str(out), "--quick", "--quiet", "--priors", str(priors))
+    data = ["--data", str(DATA)] if DATA.is_dir() else []  # the recordings are never looked for by default
+    res = cbil("report", "--out", str(out), "--quick", "--quiet", "--priors", str(priors), *data)
     assert res.returncode == 0, res.stderr
     return out, res
 

@@ -18,7 +18,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--task", action="append", default=None, metavar="ENTRY",
                         help="only this entry of references.toml or this task (repeatable; default all)")
     parser.add_argument("--data", default=None, metavar="DIR",
-                        help="folder of the reference recordings (default ../shared/data); absent ones are skipped")
+                        help="folder of the reference recordings (default $CBIL_DATA); without one, or where a "
+                             "recording is absent, that entry has APD and task return only")
     parser.add_argument("--priors", default=None, metavar="DIR",
                         help="folder of the priors to compare (default the shipped cbil_taichi/priors)")
     parser.add_argument("--mvae", default=None, help="the MVAE that encodes the clips (default the shipped one)")
@@ -47,7 +48,7 @@ def run(args) -> int:
     import dataclasses
     import shlex
 
-    from ..report.references import DEFAULT_DATA, load_references
+    from ..report.references import data_folder, load_references
     from ..report.run import ReportSettings, priors_dir, run_report
 
     specs = load_references()
@@ -65,9 +66,9 @@ def run(args) -> int:
         raise UserError(f"--priors {priors} is not a folder; give the folder that holds the .npz/.json priors")
     if args.mvae is not None and not Path(args.mvae).is_file():
         raise UserError(f"--mvae {args.mvae} does not exist; pass a model written by `cbil train-mvae`")
-    data = Path(args.data) if args.data else DEFAULT_DATA
-    if args.data and not data.is_dir():
-        raise UserError(f"--data {args.data} is not a folder; give the folder of the reference recordings")
+    data = data_folder(args.data)
+    if data is not None and not data.is_dir():
+        raise UserError(f"--data {data} is not a folder; give the folder of the reference recordings")
     out = _out_dir(args.out)
     settings = ReportSettings.quick() if args.quick else ReportSettings()
     settings = dataclasses.replace(settings, seed=args.seed)

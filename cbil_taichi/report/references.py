@@ -2,8 +2,8 @@
 
 The table is ``cbil_taichi/scenes/references.toml`` (one ``[entry]`` per row of the report; the choice and
 the measured order parameters are in docs/report.md). A reference is a segment ``frames = [a, b)`` of a
-track file under the data folder (default ``../shared/data``; never needed at run time: a missing file
-makes the report skip that entry with one line). The segment's last ``test_fraction`` is the held-out
+track file under the data folder (``--data DIR`` or the ``CBIL_DATA`` environment variable; without one,
+or with a file missing, the report skips that entry's reference with one line). The segment's last ``test_fraction`` is the held-out
 block, cut exactly as ``cbil train --reference`` cuts a whole file (``video.windows.split_windows``), so a
 prior trained on the segment file that :func:`write_segment` writes never sees the held-out frames.
 
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -33,8 +34,14 @@ else:  # pragma: no cover
 
 from ..errors import UserError
 
-DEFAULT_DATA = Path("..") / "shared" / "data"
-"""Where the reference recordings are looked for, relative to the working directory (README convention)."""
+DATA_ENV = "CBIL_DATA"
+"""Environment variable naming the folder of the reference recordings when ``--data`` is not given."""
+
+
+def data_folder(arg: str | None) -> Path | None:
+    """The folder of the reference recordings: ``arg``, else ``$CBIL_DATA``, else None (no references)."""
+    value = arg or os.environ.get(DATA_ENV)
+    return Path(value) if value else None
 DIRECTIONS = ("clockwise", "counterclockwise")
 
 
@@ -179,6 +186,8 @@ def load_segment(spec: ReferenceSpec, data: Path):
     """The entry's tracks (``Tracks``) cut to its frames, or a UserError naming a missing file."""
     from ..video.tracks import load_tracks
 
+    if data is None:
+        raise UserError(f"no folder of reference recordings (pass --data DIR or set {DATA_ENV})")
     path = spec.path(data)
     if not path.is_file():
         raise UserError(f"{path} not found")
@@ -314,16 +323,19 @@ def main(argv=None) -> int:
     from ..video.reference import load_scene
 
     ap = argparse.ArgumentParser(description="order parameters of the reference recordings over sliding windows")
-    ap.add_argument("--data", default=str(DEFAULT_DATA))
+    ap.add_argument("--data", default=None, help=f"folder of the recordings (default ${DATA_ENV})")
     ap.add_argument("--window", type=float, default=5.0, help="window, seconds")
     ap.add_argument("--write-segment", nargs=2, metavar=("ENTRY", "OUT.npy"), default=None)
     args = ap.parse_args(argv)
+    data = data_folder(args.data)
+    if data is None:
+        raise SystemExit(f"error: no folder of reference recordings; pass --data DIR or set {DATA_ENV}")
     specs = load_references()
     if args.write_segment:
         name, out = args.write_segment
         if name not in specs:
             raise SystemExit(f"unknown entry {name}; known: {', '.join(specs)}")
-        print(write_segment(specs[name], Path(args.data), Path(out)))
+        print(write_segment(specs[name], data, Path(out)))
         return 0
     seen = set()
     for spec in specs.values():
@@ -332,7 +344,7 @@ def main(argv=None) -> int:
         seen.add(spec.recording)
         from ..video.tracks import load_tracks
 
-        path = spec.path(Path(args.data))
+        path = spec.path(data)
         if not path.is_file():
             print(f"{path}: not found, skipped")
             continue

@@ -286,7 +286,7 @@ def _fmt(v, digits=3) -> str:
     return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
 
 
-def run_report(out: Path, entries: list, settings: ReportSettings, data: Path, priors: Path,
+def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | None, priors: Path,
                mvae_path=None, progress: bool = True, root: Path = Path("."), log=print,
                command: str = "cbil report") -> dict:
     """Measure every method on every entry and write report.md, report.csv, report.json and the PNGs
@@ -320,7 +320,7 @@ def run_report(out: Path, entries: list, settings: ReportSettings, data: Path, p
             ref = build_reference(spec, data, mvae, stride=settings.reference_stride)
         except UserError as exc:
             skipped[spec.name] = str(exc)
-            log(f"skipped {spec.name}: {exc} (the reference recording is not here; pass --data DIR)")
+            log(f"skipped {spec.name}'s reference: {exc}")
             ref = None
         bar.update(1)
         refs[spec.name] = ref
