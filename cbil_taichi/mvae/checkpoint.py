@@ -32,9 +32,6 @@ CHECKPOINT_FORMAT = "cbil-mvae"
 CHECKPOINT_FORMAT_VERSION = 1
 
 
-pair_paths = weight_paths
-
-
 def _jsonable(value: Any) -> Any:
     """Turn numpy scalars and arrays, Paths and tuples into JSON types; NaN becomes None."""
     if isinstance(value, dict):
@@ -63,7 +60,7 @@ def write_pair(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dic
 
 def read_pair(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read a pair written by :func:`write_pair`; any damage is a UserError naming the file."""
-    npz_path, _ = pair_paths(path)
+    npz_path, _ = weight_paths(path)
     arrays, meta = read_weights(path, format=CHECKPOINT_FORMAT, version=CHECKPOINT_FORMAT_VERSION,
                                 what="MVAE checkpoint", fix="train one with `cbil train-mvae` or restore both files")
     for key, arr in arrays.items():
@@ -110,7 +107,7 @@ def load_mvae(path: str | os.PathLike, expect: MVAEConfig | None = None) -> tupl
     ``expect``: if given, the stored config must equal it (a UserError otherwise).
     """
     arrays, meta = read_pair(path)
-    npz_path, json_path = pair_paths(path)
+    npz_path, json_path = weight_paths(path)
     config = read_config(meta, json_path)
     if expect is not None and config != expect:
         diff = {k: (v, getattr(expect, k)) for k, v in config.to_dict().items() if getattr(expect, k) != v}

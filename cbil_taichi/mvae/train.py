@@ -43,6 +43,7 @@ from ..errors import UserError
 from ..precision import resolve
 from ..rundir import CheckpointTimer, CsvLog, progress_bar
 from ..video.clips import TEST, TRAIN, ClipSet
+from ..weights import weight_paths
 from . import checkpoint as ckpt
 from .model import MaskedVideoAutoEncoder, MVAEConfig, active_dimensions, active_units
 
@@ -258,8 +259,8 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     """Train (or resume) an MVAE; returns the final JSON metadata. Bad input raises UserError first."""
     validate(s)
     paths = out_paths(s.out)
-    final_npz, final_json = ckpt.pair_paths(paths["final"])
-    ckpt_npz, ckpt_json = ckpt.pair_paths(paths["ckpt"])
+    final_npz, final_json = weight_paths(paths["final"])
+    ckpt_npz, ckpt_json = weight_paths(paths["ckpt"])
     folder = final_npz.parent
     try:
         folder.mkdir(parents=True, exist_ok=True)
