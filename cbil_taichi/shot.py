@@ -92,7 +92,8 @@ class ShotSettings:
 
 def shipped_prior(task: str, species: str | None = None) -> Path:
     """Path of the prior shipped for ``task`` in cbil_taichi/priors/: ``<species>_<task>.npz`` when
-    there is one (the zebrafish prior learned from video is ``zebrafish_none.npz``), else ``<task>.npz``."""
+    there is one (the zebrafish prior learned from video is ``zebrafish_none.npz``), else ``<task>.npz``;
+    with ``species``, a UserError naming the tasks that do have a prior when that one is another species'."""
     folder = resources.files("cbil_taichi.priors")
     path = Path(str(folder.joinpath(f"{task}.npz")))
     if species is not None and Path(str(folder.joinpath(f"{species}_{task}.npz"))).is_file():
@@ -100,22 +101,29 @@ def shipped_prior(task: str, species: str | None = None) -> Path:
     if not path.is_file():
         raise UserError(f"no shipped motion prior for {task} ({path}); train one with "
                         f"`cbil train --task {task} --out runs/{task}` and pass --prior, or use --controller rules")
+    if species is not None and _prior_meta(path.with_suffix(".json")).get("species") != species:
+        tasks = shipped_tasks(species)
+        have = f"{species} has priors for --task {', '.join(tasks)}" if tasks else f"none is shipped for {species}"
+        raise UserError(f"no shipped motion prior for {task} with {species} ({have}); pass "
+                        + (f"--task {tasks[0]}, " if tasks else "") + "--prior P or --controller rules")
     return path
 
 
-def shipped_tasks(species: str) -> list[str]:
-    """Tasks that have a motion prior shipped for ``species`` in cbil_taichi/priors/ (from their .json), sorted."""
+def _prior_meta(meta_path: Path) -> dict:
+    """A shipped prior's .json ({} when it cannot be read: load_prior then says why)."""
     import json
 
-    tasks = set()
-    for meta_path in Path(str(resources.files("cbil_taichi.priors"))).glob("*.json"):
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (OSError, ValueError):
-            continue
-        if isinstance(meta, dict) and meta.get("species") == species and isinstance(meta.get("task"), str):
-            tasks.add(meta["task"])
-    return sorted(tasks)
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
+def shipped_tasks(species: str) -> list[str]:
+    """Tasks that have a motion prior shipped for ``species`` in cbil_taichi/priors/, sorted."""
+    metas = (_prior_meta(p) for p in Path(str(resources.files("cbil_taichi.priors"))).glob("*.json"))
+    return sorted({m["task"] for m in metas if m.get("species") == species and isinstance(m.get("task"), str)})
 
 
 def build_controller(settings: ShotSettings, task: TaskConfig, prior):
@@ -430,12 +438,6 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
         prior = load_prior(settings.prior or shipped_prior(settings.task, species.name))
-        if settings.prior is None and prior.metadata.get("species") != species.name:
-            tasks = shipped_tasks(species.name)
-            have = (f"{species.name} has priors for --task {', '.join(tasks)}" if tasks
-                    else f"none is shipped for {species.name}")
-            raise UserError(f"no shipped motion prior for {settings.task} with {species.name} ({have}); pass "
-                            + (f"--task {tasks[0]}, " if tasks else "") + "--prior P or --controller rules")
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, species.name)
     shot_cage(settings, species)  # configs validate when made: these raise on bad input
     SimConfig(num_agents=settings.fish, seed=settings.seed)
