@@ -60,12 +60,32 @@ def test_discriminator_learns_to_separate_and_accuracy_is_logged():
     assert learner.replay.size == 5 * 400
 
 
-def test_discriminator_state_round_trip():
+def test_input_noise_keeps_d_from_separating_close_samples():
+    # reference and policy 0.4 reference-stds apart: clean D separates them, D trained under
+    # instance noise of 2 stds cannot, and its probabilities stay near 1/2
+    rng = np.random.default_rng(2)
+    ref = rng.normal(0.0, 1.0, (400, 4)).astype(np.float32)
+    pol = ref + np.float32(0.4)
+    out = {}
+    for noise in (0.0, 2.0):
+        cfg = DiscriminatorConfig(learning_rate=3e-3, steps_per_update=40, w_gp=0.0, input_noise=noise)
+        learner = DiscriminatorLearner(ref, cfg, seed=0)
+        for _ in range(8):
+            learner.update(pol)
+        out[noise] = learner.probability(ref).mean() - learner.probability(pol).mean()
+    assert out[0.0] > 0.1
+    assert abs(out[2.0]) < 0.5 * out[0.0]
+    with pytest.raises(ValueError, match="input_noise"):
+        DiscriminatorConfig(input_noise=-1.0)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.5])
+def test_discriminator_state_round_trip(noise):
     rng = np.random.default_rng(1)
     ref = rng.normal(size=(64, 6)).astype(np.float32)
-    a = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=2, batch_size=16), seed=3)
+    a = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=2, batch_size=16, input_noise=noise), seed=3)
     a.update(rng.normal(size=(20, 6)))
-    b = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=2, batch_size=16), seed=9)
+    b = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=2, batch_size=16, input_noise=noise), seed=9)
     b.load_arrays(a.arrays())
     x = rng.normal(size=(10, 6)).astype(np.float32)
     np.testing.assert_array_equal(a.probability(x), b.probability(x))

@@ -43,6 +43,11 @@ class DiscriminatorConfig:
     """Reference samples (and as many policy samples) per discriminator step."""
     steps_per_update: int = 8
     """Discriminator steps per PPO iteration."""
+    input_noise: float = 0.0
+    """Std of Gaussian noise added to D's standardised inputs while it trains, on reference and policy
+    samples alike (instance noise, Sonderby et al. 2017; not in the paper). A small reference set is
+    memorised within a few hundred thousand steps; noise keeps D from separating samples closer than
+    this many reference standard deviations, so the style reward keeps a gradient. Rewards see no noise."""
     replay_size: int = 100_000
     """Capacity of the policy-transition replay buffer (policy transitions are per environment and
     clip, so a run makes about E / 10 per simulation step)."""
@@ -50,7 +55,7 @@ class DiscriminatorConfig:
     def __post_init__(self):
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ValueError(f"discriminator hidden sizes must be positive, got {self.hidden}")
-        for name in ("learning_rate", "w_gp", "logit_reg", "weight_decay"):
+        for name in ("learning_rate", "w_gp", "logit_reg", "weight_decay", "input_noise"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"discriminator {name} must be >= 0, got {getattr(self, name)}")
         for name in ("batch_size", "steps_per_update", "replay_size"):
@@ -160,6 +165,7 @@ class DiscriminatorLearner:
                                           weight_decay=config.weight_decay)
         self.replay = TransitionReplay(config.replay_size, reference.shape[1])
         self.rng = np.random.default_rng(seed)
+        self._noise = torch.Generator().manual_seed(int(seed))
         self._ref_t = self._norm(reference)
         self.num_updates = 0
 
@@ -190,6 +196,9 @@ class DiscriminatorLearner:
             if self.replay.size:
                 parts.append(self.replay.sample(cfg.batch_size - sum(len(p) for p in parts), self.rng))
             pol = self._norm(np.concatenate(parts))
+            if cfg.input_noise > 0:
+                ref = ref + cfg.input_noise * torch.randn(ref.shape, generator=self._noise)
+                pol = pol + cfg.input_noise * torch.randn(pol.shape, generator=self._noise)
             loss, metrics = discriminator_loss(self.model, ref, pol, cfg.w_gp, cfg.logit_reg)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -214,6 +223,7 @@ class DiscriminatorLearner:
         out["norm.mean"], out["norm.std"] = self.mean, self.std
         out["num_updates"] = np.int64(self.num_updates)
         out["rng"] = np.frombuffer(repr(self.rng.bit_generator.state).encode(), np.uint8)
+        out["noise_rng"] = self._noise.get_state().numpy().copy()
         return out
 
     def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
@@ -236,3 +246,5 @@ class DiscriminatorLearner:
         import ast
 
         self.rng.bit_generator.state = ast.literal_eval(bytes(arrays["rng"]).decode())
+        if "noise_rng" in arrays:  # absent from checkpoints written before input_noise existed
+            self._noise.set_state(torch.from_numpy(np.array(arrays["noise_rng"], np.uint8)))
