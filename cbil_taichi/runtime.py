@@ -23,6 +23,10 @@ def init_taichi(arch: str = "cpu", threads: int | None = None, debug: bool = Fal
         threads = int(os.environ["CBIL_THREADS"])
     if threads:
         kwargs["cpu_max_num_threads"] = threads
+    if os.environ.get("CBIL_FAST_COMPILE") == "1":
+        # Taichi's opt_level 0 instead of 1: every new School's kernels compile in about 60 % of the
+        # time, and the school step ran as fast (docs/benchmarks.md); the test suite sets it
+        kwargs["opt_level"] = 0
     with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints "Starting on arch=..."
         ti.init(**kwargs)
     _initialised = True

@@ -1,8 +1,13 @@
 """Shared test set-up: Taichi on the CPU once per session, paths to optional reference data."""
 
+import os
 from pathlib import Path
 
 import pytest
+
+# kernels compile at Taichi's opt_level 0 here and in every subprocess the tests start (the suite makes
+# hundreds of Schools of different sizes, each compiled anew; cbil_taichi/runtime.py)
+os.environ.setdefault("CBIL_FAST_COMPILE", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"

@@ -1,19 +1,16 @@
-"""The gallery examples as subprocess smoke tests with tiny settings; their outputs are checked."""
+"""The gallery examples as smoke tests with tiny settings, each through its own ``main`` in this process
+(tests/inprocess.py; test_tuna_circle_example runs the first one as a subprocess); their outputs are checked."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_example
 from pxr import Usd, UsdGeom, UsdSkel
 
-ROOT = Path(__file__).resolve().parents[1]
 
-
-def run(example: str, out: Path, *args: str) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, str(ROOT / "examples" / example), "--out", str(out), *args],
-                          capture_output=True, text=True, timeout=300)
+def run(example: str, out: Path, *args: str):
+    proc = run_example(example, "--out", out, *args)
     assert proc.returncode == 0, proc.stderr
     assert str(out.resolve()) in proc.stdout
     return proc
@@ -139,8 +136,7 @@ def test_angelfish_alignment_writes_varied_angelfish(tmp_path):
 
 
 def test_sardine_aggregation_defaults_to_500_fish():
-    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "sardine_aggregation.py"), "--help"],
-                          capture_output=True, text=True, timeout=120)
+    proc = run_example("sardine_aggregation.py", "--help")
     assert proc.returncode == 0 and "(default 500)" in proc.stdout
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from inprocess import run_cbil
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -33,7 +34,7 @@ def quick(tmp_path_factory):
             shutil.copy(ROOT / "cbil_taichi" / "priors" / (stem + ext), priors)
     out = base / "rep"
     data = ["--data", str(DATA)] if DATA.is_dir() else []  # the recordings are never looked for by default
-    res = cbil("report", "--out", str(out), "--quick", "--quiet", "--priors", str(priors), *data)
+    res = run_cbil("report", "--out", str(out), "--quick", "--quiet", "--priors", str(priors), *data)
     assert res.returncode == 0, res.stderr
     return out, res
 
@@ -94,14 +95,14 @@ def test_bad_inputs_one_line_nothing_written(tmp_path):
     assert not out.exists()
     afile = tmp_path / "file.txt"
     afile.write_text("keep")
-    res = cbil("report", "--out", str(afile), "--quick")
+    res = run_cbil("report", "--out", str(afile), "--quick")  # the rest in process (tests/inprocess.py)
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "is a file" in res.stderr
     assert afile.read_text() == "keep"
-    res = cbil("report", "--out", "/proc/cbil_report_test", "--quick")
+    res = run_cbil("report", "--out", "/proc/cbil_report_test", "--quick")
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot write" in res.stderr
-    res = cbil("report", "--out", str(out), "--priors", str(tmp_path / "none"), "--quick")
+    res = run_cbil("report", "--out", str(out), "--priors", str(tmp_path / "none"), "--quick")
     assert res.returncode == 2 and "--priors" in res.stderr and not out.exists()
-    res = cbil("report", "--out", str(out), "--data", str(tmp_path / "none"), "--quick")
+    res = run_cbil("report", "--out", str(out), "--data", str(tmp_path / "none"), "--quick")
     assert res.returncode == 2 and "--data" in res.stderr and not out.exists()
 
 

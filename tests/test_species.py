@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import inprocess
 import numpy as np
 import pytest
 
@@ -122,13 +123,17 @@ def run_example(*args: str) -> subprocess.CompletedProcess:
                           env=dict(os.environ, PYTHONUNBUFFERED="1"))
 
 
+def run_in_process(*args: str) -> subprocess.CompletedProcess:
+    return inprocess.run_example(EXAMPLE.name, *args)
+
+
 @pytest.mark.parametrize("case", list(BAD_FILES))
 def test_bad_species_file_is_one_line_exit_2_and_nothing_written(tmp_path, case):
     edits, needle = BAD_FILES[case]
     bad = _write_species(tmp_path / "bad.toml", **edits)
     before = set(tmp_path.rglob("*"))
-    proc = run_example("--out", str(tmp_path / "shot" / "tuna.usda"), "--species", str(bad), "--fish", "3",
-                       "--seconds", "0.2")
+    run = run_example if case == next(iter(BAD_FILES)) else run_in_process  # one through the real script
+    proc = run("--out", str(tmp_path / "shot" / "tuna.usda"), "--species", str(bad), "--fish", "3", "--seconds", "0.2")
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and str(bad) in lines[0], proc.stderr

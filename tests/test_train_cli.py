@@ -8,7 +8,7 @@ import pytest
 
 from cbil_taichi.cli import main
 
-TINY = ["--envs", "2", "--fish", "8", "--checkpoint-seconds", "0", "--quiet"]
+TINY = ["--envs", "2", "--fish", "8", "--checkpoint-seconds", "0", "--eval-seconds", "1", "--quiet"]
 
 
 def rows(path):
@@ -31,6 +31,7 @@ def test_tiny_run_writes_log_checkpoint_and_prior(tiny_run):
     meta = json.loads((tiny_run / "prior.json").read_text())
     assert meta["task"] == "circling" and meta["species"] == "tuna" and meta["obs_layout"] == "cbil-obs"
     assert meta["steps"] == 2048 and 0.0 <= meta["final_task_return"] <= 1.0
+    assert meta["final_eval_seconds"] == 1.0  # --eval-seconds reaches the final evaluation
     assert "cbil train" in meta["training_command"]
 
 

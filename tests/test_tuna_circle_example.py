@@ -1,10 +1,12 @@
-"""The user's first command, run as a user runs it: examples/tuna_circle.py in a subprocess."""
+"""The user's first command, run as a user runs it: examples/tuna_circle.py in a subprocess (the
+acceptance shot and one bad input); the other shots and bad inputs run its ``main`` in this process."""
 
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import inprocess
 import numpy as np
 import pytest
 from pxr import Usd, UsdGeom, UsdSkel
@@ -22,6 +24,10 @@ def run_example(*args: str, cwd: Path | None = None) -> subprocess.CompletedProc
                           timeout=300, cwd=cwd, env=env)
 
 
+def run_in_process(*args: str) -> subprocess.CompletedProcess:
+    return inprocess.run_example(EXAMPLE.name, *args)
+
+
 @pytest.fixture(scope="module")
 def shots(tmp_path_factory):
     """The issue's acceptance shot (37 fish, 3 s, seed 1), and 8 s shots from the training start
@@ -32,7 +38,8 @@ def shots(tmp_path_factory):
     for name, extra in (("cw", ["--seconds", "3"]), ("cw_training", training),
                         ("ccw_training", [*training, "--ccw"])):
         path = base / name / "out" / "tuna.usda"  # "out" does not exist yet: it must be created
-        proc = run_example("--out", str(path), "--fish", "37", "--seed", "1", *extra)
+        run = run_example if name == "cw" else run_in_process
+        proc = run("--out", str(path), "--fish", "37", "--seed", "1", *extra)
         assert proc.returncode == 0, proc.stderr
         out[name] = (path, proc)
     return out
@@ -133,7 +140,7 @@ def test_same_seed_same_file_other_seed_other_file(shots, tmp_path):
     path, _ = shots["cw"]
     again, other = tmp_path / "again.usda", tmp_path / "other.usda"
     for out, seed in ((again, "1"), (other, "2")):
-        proc = run_example("--out", str(out), "--fish", "37", "--seconds", "3", "--seed", seed)
+        proc = run_in_process("--out", str(out), "--fish", "37", "--seconds", "3", "--seed", seed)
         assert proc.returncode == 0, proc.stderr
 
     def body(p: Path) -> bytes:  # the rig file name differs with the shot's name; compare the rest
@@ -166,8 +173,8 @@ def test_bad_input_is_one_line_exit_2_and_no_file(tmp_path, args, needle):
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     full = (["--out", str(out_dir / "tuna.usda")] if "--out" not in args else []) + args
     before = set(tmp_path.rglob("*"))
-    proc = run_example(*full, "--seconds", "0.2", "--fish", "3") if args[0] not in ("--fish", "--seconds") \
-        else run_example(*full)
+    run = run_example if args == BAD_INPUTS[0][0] else run_in_process  # one through the real script
+    proc = run(*full, "--seconds", "0.2", "--fish", "3") if args[0] not in ("--fish", "--seconds") else run(*full)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], proc.stderr

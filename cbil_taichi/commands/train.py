@@ -83,6 +83,9 @@ def add_arguments(parser) -> None:
                         help="time limit of a training episode (default 20 s, as evaluation); shorter ones "
                              "spend more of the training on the start from the limited-range layout, where "
                              "the circling school loses its return and meets the walls")
+    parser.add_argument("--eval-seconds", type=positive_float, default=20.0,
+                        help="length of each of the 2 episodes of the final evaluation whose task return and "
+                             "collisions go into the prior's .json (default 20 s, as `cbil evaluate`)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -147,11 +150,12 @@ def run(args) -> int:
     from ..env.evaluation import evaluate_prior_object
 
     result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1,
-                                   base=trainer.base, cage=cage, fish=fish)
+                                   base=trainer.base, cage=cage, fish=fish, seconds=args.eval_seconds)
     meta = {"task": args.task, "species": species.name, "obs_layout": OBS_LAYOUT,
             "obs_layout_version": OBS_LAYOUT_VERSION, "training_command": command,
             "steps": int(trainer.ppo.global_step), "final_task_return": round(result["task_return"], 4),
             "final_collisions_per_fish_minute": round(result["collisions_per_fish_minute"], 4),
+            "final_eval_seconds": args.eval_seconds,
             "direction": args.direction if args.task == "circling" else None,
             "training_seconds": round(trainer.elapsed, 1), "envs": args.envs, "fish": args.fish,
             "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": train_task}

@@ -101,7 +101,9 @@ def controller_policy(name: str, params: dict | None = None):
 
 
 def evaluate_prior_object(ppo, task: TaskConfig, species: SpeciesConfig, episodes: int = 2, seed: int = 1,
-                          base=None, cage: CageConfig = CageConfig(), fish: int = EVAL_FISH) -> dict:
+                          base=None, cage: CageConfig = CageConfig(), fish: int = EVAL_FISH,
+                          seconds: float = EVAL_SECONDS) -> dict:
     """Evaluate a PPO learner the way `cbil evaluate` evaluates its exported prior (``base``: a
     residual learner's base controller, as from :func:`controller_policy`)."""
-    return evaluate(ppo_policy(ppo, base), task, species, episodes=episodes, seed=seed, cage=cage, fish=fish)
+    return evaluate(ppo_policy(ppo, base), task, species, episodes=episodes, seed=seed, cage=cage, fish=fish,
+                    seconds=seconds)
