@@ -130,33 +130,8 @@ def test_evaluate_rejects_bad_priors(tiny_run, tmp_path, capsys):
     assert len(errors) == 3 and all(e.startswith("error: ") for e in errors)
 
 
-def test_a_run_killed_with_sigkill_resumes_from_its_last_checkpoint(tmp_path):
-    """SIGKILL mid-run, then --resume: no update past the last checkpoint is lost twice or kept twice."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    run = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "cbil_taichi.cli", "train", "--task", "circling", "--out", str(run),
-           "--steps", "8192", *TINY]  # 8 updates of 2 x 8 fish x 64 steps
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if (run / "log.csv").is_file() and len(rows(run / "log.csv")) >= 3:
-            break
-        time.sleep(0.2)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    saved = json.loads((run / "checkpoint.json").read_text())["extra"]["update"]
-    logged = len(rows(run / "log.csv"))
-    assert logged - saved <= 1  # at most the update after the last checkpoint is lost
-    resumed = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stderr
-    updates = [int(r["update"]) for r in rows(run / "log.csv")]
-    assert updates == list(range(1, len(updates) + 1)) and updates[-1] == 8
-    assert (run / "prior.npz").is_file()
+# SIGKILL and --resume: tests/test_train_imitation.py kills a `cbil train --method cbil` run (the same
+# Trainer, checkpoint and log code, with the discriminator's state as well) and checks every update once.
 
 
 def test_fine_tuning_starts_from_the_prior_and_checks_its_task(tiny_run, tmp_path, capsys):

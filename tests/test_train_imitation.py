@@ -79,6 +79,8 @@ def test_cbil_train_logs_the_discriminator_and_resumes_after_a_kill(inputs, tmp_
     proc.wait()
     rows = _rows(out / "log.csv")
     assert len(rows) >= 3
+    saved = json.loads((out / "checkpoint.json").read_text())["extra"]["update"]
+    assert len(rows) - saved <= 1  # at most the update after the last checkpoint is lost
     for key in ("disc_loss", "disc_acc_reference", "disc_acc_policy", "style_reward", "reward/style"):
         assert key in rows[0], key
         assert np.isfinite(float(rows[-1][key])), key
@@ -97,6 +99,8 @@ def test_cbil_train_logs_the_discriminator_and_resumes_after_a_kill(inputs, tmp_
     rows = _rows(out / "log.csv")
     steps = [int(r["agent_steps"]) for r in rows]
     assert steps == sorted(steps) and steps[-1] >= target
+    updates = [int(r["update"]) for r in rows]
+    assert updates == list(range(1, len(updates) + 1))  # no update lost twice or kept twice
     meta = json.loads((out / "prior.json").read_text())
     assert meta["method"] == "cbil" and meta["task"] == "none"
     assert meta["imitation"]["clusters"]["k"] == summary["clusters"]["k"]
