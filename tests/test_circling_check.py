@@ -62,13 +62,16 @@ def training_start_fraction(direction: str, controller=None, seed: int = 0,
     settings = ShotSettings(out=Path("unused.usda"), fish=fish, seconds=seconds, seed=seed,
                             direction=direction, start="training")
     cache, _ = simulate_shot(settings, controller)
-    return circling_fraction(cache.positions, cache.fps, direction)
+    return circling_fraction(cache.positions, cache.fps, direction), cache.positions
 
 
 @pytest.mark.parametrize("direction", ["clockwise", "counterclockwise"])
 def test_prior_circles_from_the_training_start_where_zero_actions_do_not(direction):
-    prior = training_start_fraction(direction, seed=1)
-    zeros = training_start_fraction(direction, ZeroActions(), seed=1)
+    """The issue's acceptance: 300 fish, 8 s from the training start, >= 90 % circling the commanded way
+    in the last 5 s under the prior, none leaving the sea cage (12 m across, 9 m deep); zero actions fail."""
+    prior, p = training_start_fraction(direction, seed=1)
+    zeros, _ = training_start_fraction(direction, ZeroActions(), seed=1)
+    assert np.all(np.hypot(p[..., 0], p[..., 2]) < 6.0) and np.all((p[..., 1] < 0) & (p[..., 1] > -9.0))
     assert prior >= 0.9, f"only {prior:.1%} of {CHECK_FISH} fish circle {direction} under the prior " \
                          f"(zero actions: {zeros:.1%})"
     assert zeros < 0.9, f"zero actions pass the check: {zeros:.1%} circle {direction} (prior: {prior:.1%})"

@@ -58,23 +58,8 @@ def test_rule_controllers_drive_the_examples_too(tmp_path, controller):
     assert f"{'circling' if controller == 'rules' else 'boids'} controller" in proc.stdout
 
 
-def test_learned_prior_circles_300_fish_in_the_commanded_direction(tmp_path, ccw=True):
-    """Issue acceptance: 300 fish, 10 s from the training start (random layout, headings within
-    +-45 degrees: zero actions would not circle, tests/test_circling_check.py), learned prior: >= 90 %
-    circle the commanded way over the last 5 s and none leaves the cage (counterclockwise here;
-    test_tuna_circle_example checks both directions on the 37-fish shot)."""
-    from test_tuna_circle_example import fish_tracks
-
-    out = tmp_path / "tuna.usdc"
-    run("tuna_circle.py", out, "--fish", "300", "--seconds", "10", "--start", "training",
-        *(["--ccw"] if ccw else []))
-    p = fish_tracks(Usd.Stage.Open(str(out)))
-    last = p[-150:]
-    v = np.diff(last, axis=0)
-    lz = last[1:, :, 2] * v[:, :, 0] - last[1:, :, 0] * v[:, :, 2]
-    fraction = np.mean(np.sign(lz.sum(axis=0)) == (1 if ccw else -1))
-    assert fraction >= 0.9, f"{fraction:.0%} circle the commanded way"
-    assert np.all(np.hypot(p[..., 0], p[..., 2]) < 6.0) and np.all((p[..., 1] < 0) & (p[..., 1] > -9.0))
+# 300 learned fish from the training start, both directions, inside the cage: tests/test_circling_check.py
+# (the shot's own path); the example's --start training: tests/test_tuna_circle_example.py (37 fish).
 
 
 @pytest.mark.parametrize("controller", ["learned", "rules", "boids"])

@@ -8,7 +8,7 @@ import pytest
 
 from cbil_taichi.cli import main
 
-TINY = ["--envs", "2", "--fish", "8", "--checkpoint-seconds", "0", "--eval-seconds", "1", "--quiet"]
+TINY = ["--envs", "2", "--fish", "8", "--checkpoint-seconds", "0", "--eval-seconds", "0", "--quiet"]
 
 
 def rows(path):
@@ -18,7 +18,7 @@ def rows(path):
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "circ"
-    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048", *TINY]) == 0
+    assert main(["train", "--task", "circling", "--out", str(out), "--steps", "2048", *TINY, "--eval-seconds", "1"]) == 0
     return out
 
 
@@ -35,18 +35,9 @@ def test_tiny_run_writes_log_checkpoint_and_prior(tiny_run):
     assert "cbil train" in meta["training_command"]
 
 
-def test_resume_continues_without_duplicate_rows(tiny_run, tmp_path):
-    import shutil
-
-    run = tmp_path / "circ"
-    shutil.copytree(tiny_run, run)
-    assert main(["train", "--task", "circling", "--out", str(run), "--steps", "4096", "--resume", *TINY]) == 0
-    assert [int(r["update"]) for r in rows(run / "log.csv")] == [1, 2, 3, 4]
-    assert json.loads((run / "prior.json").read_text())["steps"] == 4096
-
-
-def test_resume_accepts_a_run_started_before_newer_run_fields(tiny_run, tmp_path):
-    """A run.json without fields added later (they had their defaults then) still resumes."""
+def test_resume_continues_without_duplicate_rows_from_a_run_started_before_newer_run_fields(tiny_run, tmp_path):
+    """--resume picks up at the checkpoint (no update twice), also from a run.json without fields added
+    later (they had their defaults then)."""
     import shutil
 
     run = tmp_path / "old"
@@ -56,6 +47,8 @@ def test_resume_accepts_a_run_started_before_newer_run_fields(tiny_run, tmp_path
         del saved["run"][key]
     (run / "run.json").write_text(json.dumps(saved))
     assert main(["train", "--task", "circling", "--out", str(run), "--steps", "4096", "--resume", *TINY]) == 0
+    assert [int(r["update"]) for r in rows(run / "log.csv")] == [1, 2, 3, 4]
+    assert json.loads((run / "prior.json").read_text())["steps"] == 4096
 
 
 def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
@@ -197,6 +190,7 @@ def test_feeding_trains_with_more_food_and_evaluates_with_the_default(tmp_path):
                  "--steps", "1024", *TINY]) == 0
     meta = json.loads((out / "prior.json").read_text())
     assert meta["training_task_overrides"] == {"food_per_env": 32, "feed_reach_bl": 1.5}
+    assert meta["final_task_return"] is None and meta["final_eval_seconds"] == 0  # --eval-seconds 0 skips it
     saved = json.loads((out / "run.json").read_text())
     assert saved["run"]["train_task"] == {"food_per_env": 32, "feed_reach_bl": 1.5}
 

@@ -56,7 +56,7 @@ def inputs(tmp_path_factory):
 def _train_args(d: Path, out: Path, *extra) -> list[str]:
     return [sys.executable, "-m", "cbil_taichi.cli", "train", "--task", "none", "--method", "cbil",
             "--scene", str(d / "scene.toml"), "--reference", str(d / "tracks.npy"), "--out", str(out),
-            "--envs", "4", "--threads", "1", "--eval-seconds", "1", "--quiet", *extra]
+            "--envs", "4", "--threads", "1", "--eval-seconds", "0", "--quiet", *extra]
 
 
 def _rows(path: Path) -> list[dict]:

@@ -83,9 +83,10 @@ def add_arguments(parser) -> None:
                         help="time limit of a training episode (default 20 s, as evaluation); shorter ones "
                              "spend more of the training on the start from the limited-range layout, where "
                              "the circling school loses its return and meets the walls")
-    parser.add_argument("--eval-seconds", type=positive_float, default=20.0,
+    parser.add_argument("--eval-seconds", type=non_negative_float, default=20.0,
                         help="length of each of the 2 episodes of the final evaluation whose task return and "
-                             "collisions go into the prior's .json (default 20 s, as `cbil evaluate`)")
+                             "collisions go into the prior's .json (default 20 s, as `cbil evaluate`; 0 skips it "
+                             "and records null)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -93,6 +94,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="CPU threads for Taichi and torch (default: all cores; 1 is far faster when "
                              "another job shares the cores, as spinning thread pools then stall)")
+
+
+def _rounded(x):
+    return None if x is None else round(float(x), 4)
 
 
 def run(args) -> int:
@@ -149,12 +154,14 @@ def run(args) -> int:
     row = trainer.train(args.steps, progress=not args.quiet)
     from ..env.evaluation import evaluate_prior_object
 
-    result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1,
-                                   base=trainer.base, cage=cage, fish=fish, seconds=args.eval_seconds)
+    result = {"task_return": None, "collisions_per_fish_minute": None}
+    if args.eval_seconds > 0:
+        result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1,
+                                       base=trainer.base, cage=cage, fish=fish, seconds=args.eval_seconds)
     meta = {"task": args.task, "species": species.name, "obs_layout": OBS_LAYOUT,
             "obs_layout_version": OBS_LAYOUT_VERSION, "training_command": command,
-            "steps": int(trainer.ppo.global_step), "final_task_return": round(result["task_return"], 4),
-            "final_collisions_per_fish_minute": round(result["collisions_per_fish_minute"], 4),
+            "steps": int(trainer.ppo.global_step), "final_task_return": _rounded(result["task_return"]),
+            "final_collisions_per_fish_minute": _rounded(result["collisions_per_fish_minute"]),
             "final_eval_seconds": args.eval_seconds,
             "direction": args.direction if args.task == "circling" else None,
             "training_seconds": round(trainer.elapsed, 1), "envs": args.envs, "fish": args.fish,
@@ -192,8 +199,9 @@ def run(args) -> int:
     curve = plot_training_log(Path(args.out) / "log.csv", Path(args.out) / "training_curve.png", keys=keys,
                               target=None if args.task == "none" else 0.9,
                               title=f"{args.method}, {args.task}, {species.name}")
+    final = "no final evaluation" if result["task_return"] is None else f"task return {result['task_return']:.3f}"
     print(f"trained {args.task} for {trainer.ppo.global_step:,} agent-steps in {trainer.elapsed / 60:.1f} min; "
-          f"task return {result['task_return']:.3f} (training log {row.get('task_return', float('nan')):.3f})")
+          f"{final} (training log {row.get('task_return', float('nan')):.3f})")
     print(f"wrote {out.resolve()}")
     print(f"wrote {curve.resolve()}")
     if args.export is not None:

@@ -271,7 +271,7 @@ def training_curve(prior_path: Path | None, root: Path) -> dict:
             if rows and "agent_steps" in rows[0] and "task_return" in rows[0]:
                 return {"steps": [float(r["agent_steps"]) for r in rows],
                         "task_return": [float(r["task_return"]) for r in rows], "source": str(log)}
-    if "steps" in meta and "final_task_return" in meta:
+    if "steps" in meta and meta.get("final_task_return") is not None:  # null: trained with --eval-seconds 0
         return {"steps": [float(meta["steps"])], "task_return": [float(meta["final_task_return"])],
                 "source": f"{prior_path.with_suffix('.json').name} (final only)"}
     return {}
