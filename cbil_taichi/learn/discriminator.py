@@ -45,9 +45,9 @@ class DiscriminatorConfig:
     """Discriminator steps per PPO iteration."""
     input_noise: float = 0.0
     """Std of Gaussian noise added to D's standardised inputs while it trains, on reference and policy
-    samples alike (instance noise, Sonderby et al. 2017; not in the paper). A small reference set is
-    memorised within a few hundred thousand steps; noise keeps D from separating samples closer than
-    this many reference standard deviations, so the style reward keeps a gradient. Rewards see no noise."""
+    samples alike (instance noise, Sonderby et al. 2017; not in the paper): D cannot separate samples much
+    closer than this many reference stds, so a D that wins early leaves the style reward a gradient. On
+    the zebrafish scene 0.5 and 1.0 did not stop D winning (docs/imitation.md). Rewards see no noise."""
     replay_size: int = 100_000
     """Capacity of the policy-transition replay buffer (policy transitions are per environment and
     clip, so a run makes about E / 10 per simulation step)."""
