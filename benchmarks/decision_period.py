@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from cbil_taichi.config import TaskConfig, load_species
+from cbil_taichi.controllers.learned import decision_blocks, decision_rows
 from cbil_taichi.env.evaluation import controller_policy, evaluate
 from cbil_taichi.learn.prior import load_prior
 from cbil_taichi.runtime import init_taichi
@@ -33,13 +34,10 @@ def held_policy(prior, period: int, precision: str = "float32"):
 
     def policy(env, obs):
         o = obs.numpy()
-        m = len(o)
         if state["held"] is None:
             state["held"] = prior.output(o, precision)
-        else:
-            blocks = np.linspace(0, m, period + 1).round().astype(np.int64)
-            k = state["calls"] % period
-            s, e = int(blocks[k]), int(blocks[k + 1])
+        else:  # the blocks LearnedController(decision_period=period) decides for, in the same order
+            s, e = decision_rows(decision_blocks(len(o), period), state["calls"])
             prior.output(o[s:e], precision, out=state["held"][s:e])
         state["calls"] += 1
         held = state["held"]

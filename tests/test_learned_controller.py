@@ -68,6 +68,16 @@ def test_decision_period_decides_for_one_block_in_turn(prior):
     assert stale > 1e-6  # held outputs are not the fresh ones
 
 
+def test_decision_schedule_covers_every_row_once_per_period():
+    from cbil_taichi.controllers.learned import decision_blocks, decision_rows
+
+    blocks = decision_blocks(40, 3)
+    assert blocks.tolist() == [0, 13, 27, 40]
+    assert decision_rows(blocks, 0) == (0, 40)  # the first decision is for everyone
+    assert [decision_rows(blocks, d) for d in (1, 2, 3, 4)] == [(13, 27), (27, 40), (0, 13), (13, 27)]
+    assert decision_blocks(2, 8).tolist() == [0, 1, 2]  # never more blocks than agents
+
+
 @pytest.mark.parametrize("period", [0, -2, 1.5, True, "3"])
 def test_bad_decision_period_is_one_line_user_error(prior, period):
     with pytest.raises(UserError, match="decision_period") as exc:

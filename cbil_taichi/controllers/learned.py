@@ -11,6 +11,22 @@ from ..sim.tasks import TaskState
 from .base import Controller
 
 
+def decision_blocks(num_agents: int, period: int) -> np.ndarray:
+    """Row boundaries [k + 1] of the k blocks that a decision period k asks the policy for in turn
+    (k at most the number of agents)."""
+    k = min(int(period), max(int(num_agents), 1))
+    return np.linspace(0, num_agents, k + 1).round().astype(np.int64)
+
+
+def decision_rows(blocks: np.ndarray, decision: int) -> tuple[int, int]:
+    """Rows (start, end) the policy decides for at decision number ``decision``: every row at the
+    first (0), then one block of :func:`decision_blocks` after another."""
+    if decision == 0:
+        return 0, int(blocks[-1])
+    b = decision % (len(blocks) - 1)
+    return int(blocks[b]), int(blocks[b + 1])
+
+
 class LearnedController(Controller):
     """Runs a shipped or trained prior (``cbil_taichi.learn.prior``) on any number of agents.
 
@@ -70,8 +86,7 @@ class LearnedController(Controller):
             self.base = rule_controller(self.prior.residual_on["controller"], self.tasks,
                                         self.prior.residual_on["params"])
             self.base.bind(school)
-        k = min(self.decision_period, max(school.num_agents, 1))
-        self._blocks = np.linspace(0, school.num_agents, k + 1).round().astype(np.int64)
+        self._blocks = decision_blocks(school.num_agents, self.decision_period)
         self._held = np.zeros((school.num_agents, self.prior.act_dim), np.float32)
         self._decisions = 0
 
@@ -85,8 +100,7 @@ class LearnedController(Controller):
             self.observer.observe(self._obs)
             self.prior.output(obs, self.mode, out=self._held)
         else:
-            block = self._decisions % (len(self._blocks) - 1)
-            s, e = int(self._blocks[block]), int(self._blocks[block + 1])
+            s, e = decision_rows(self._blocks, self._decisions)
             self.observer.observe_rows(self._obs, s, e - s)
             self.prior.output(obs[s:e], self.mode, out=self._held[s:e])
         self._decisions += 1
