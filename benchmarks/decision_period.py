@@ -30,14 +30,15 @@ def held_policy(prior, period: int, precision: str = "float32"):
     agents per call, in turn (all of them on the first call), clip(base + output) as in Prior.act."""
     residual = prior.residual_on
     base = None if residual is None else controller_policy(residual["controller"], residual["params"])
-    state = {"calls": 0, "held": None}
+    state = {"calls": 0, "held": None, "blocks": None}
 
     def policy(env, obs):
         o = obs.numpy()
         if state["held"] is None:
             state["held"] = prior.output(o, precision)
+            state["blocks"] = decision_blocks(len(o), period)
         else:  # the blocks LearnedController(decision_period=period) decides for, in the same order
-            s, e = decision_rows(decision_blocks(len(o), period), state["calls"])
+            s, e = decision_rows(state["blocks"], state["calls"])
             prior.output(o[s:e], precision, out=state["held"][s:e])
         state["calls"] += 1
         held = state["held"]

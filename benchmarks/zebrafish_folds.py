@@ -52,13 +52,16 @@ def main() -> int:
     t0 = time.perf_counter()
     scene = load_scene("zebrafish_tank")
     mvae, _ = load_frozen_mvae(None)
-    windows = reference_windows(zi.DATA / "test_B.avi", scene, T=10, stride=1, test_fraction=0.0)
+    windows = reference_windows(zi.DATA / "test_B.avi", scene, T=int(mvae.config.clip_shape[0]), stride=1,
+                                test_fraction=0.0)
     starts = windows.source_starts
     num_source = int(len(windows.frames))
     z = np.stack([mvae.encode(c.astype(np.float32)) for c in symmetric_copies(windows.clips.clips, scene)])
     edges = np.linspace(0, num_source, args.folds + 1)
     block = np.searchsorted(edges, starts, side="right") - 1
-    whole = block == np.searchsorted(edges, starts + 19, side="right") - 1  # both clips of a transition in it
+    t = int(mvae.config.clip_shape[0])
+    last = starts + 2 * t - 1  # the last frame of a transition's second clip
+    whole = block == np.searchsorted(edges, last, side="right") - 1  # both clips of a transition in the block
 
     factories = zi.controllers(scene.species_config, priors)
     names = [*priors, "boids", "random walk"]
