@@ -40,7 +40,7 @@ def quick(tmp_path_factory):
 
 
 def test_quick_report_files_and_columns(quick):
-    from cbil_taichi.report.run import COLUMNS, METHODS
+    from cbil_taichi.report.run import COLUMNS, METHODS, REAL
 
     out, res = quick
     for name in ("report.md", "report.csv", "report.json", "task_return_curves.png"):
@@ -50,17 +50,17 @@ def test_quick_report_files_and_columns(quick):
         reader = csv.DictReader(fh)
         assert tuple(reader.fieldnames) == COLUMNS
         rows = list(reader)
-    assert [r["method"] for r in rows] == list(METHODS)
+    have_data = (DATA / "trajectorytools_zebrafish100" / "test_trajectories.npy").is_file()
+    assert [r["method"] for r in rows] == list(METHODS) + ([REAL] if have_data else [])
     assert {r["entry"] for r in rows} == {"circling_cw"}
     by = {r["method"]: r for r in rows}
-    have_data = (DATA / "trajectorytools_zebrafish100" / "test_trajectories.npy").is_file()
     measured_status = "ok" if have_data else "no reference"  # without the recording: APD and return only
     # shipped: circling.npz is cbil, circling_task.npz task-only; no circling amp prior
     assert by["cbil"]["prior"] == "circling.npz" and by["cbil"]["status"] == measured_status
     assert by["task"]["prior"] == "circling_task.npz"
     assert by["amp"]["status"] == "not trained"
     assert all(by["amp"][k] == "" for k in ("latent_js", "apd", "task_return")), "a made-up number for amp"
-    measured = [r for r in rows if r["status"] == measured_status]
+    measured = [r for r in rows if r["status"] == measured_status and r["method"] != REAL]
     assert len(measured) == 4
     for r in measured:
         assert 0.0 <= float(r["task_return"]) <= 1.0
@@ -79,6 +79,12 @@ def test_quick_report_files_and_columns(quick):
                                                 "turning_rate")]
             assert all(0.0 <= v <= 1.0 for v in js)
             assert float(r["js_mean5"]) == pytest.approx(np.mean(js), abs=1e-5)
+        # the recording's own training block, measured as the methods are; no controller figures for it
+        real = by[REAL]
+        assert 0.0 <= float(real["latent_js"]) < 1.0 and real["apd"] == "" and real["task_return"] == ""
+        assert all(0.0 <= float(real[f"js_{k}"]) <= 1.0 for k in ("polarisation", "milling", "speed"))
+        assert "real fish, training block" in md
+        assert all(r["latent_js_std"] == "" for r in measured)  # one school: no jackknife
         assert (out / "clusters_circling_cw.png").is_file() and (out / "latents_circling_cw.png").is_file()
         ref = meta["references"]["circling_cw"]
         # the shipped circling prior trained on frames 0-240: the held-out block must be the rest
@@ -126,6 +132,25 @@ def test_prior_naming_convention(tmp_path):
     prior("swim_noclust", "amp")
     assert find_ablation(tmp_path, "swim")[0].name == "swim_noclust.npz"
     assert find_ablation(tmp_path, "turn") == (None, "not trained")
+
+
+def test_latent_js_jackknife():
+    """The spread is over schools: near zero for schools alike, large when one school is elsewhere."""
+    from types import SimpleNamespace
+
+    from cbil_taichi.report.run import latent_row
+
+    rng = np.random.default_rng(0)
+    ref = SimpleNamespace(held_z=rng.normal(size=(100, 5)))
+    school = rng.normal(size=(200, 5))
+    groups = np.repeat(np.arange(4), 200)
+    alike = latent_row(np.tile(school, (4, 1)), ref, groups)
+    assert alike["latent_js_std"] < 0.02
+    apart = np.tile(school, (4, 1))
+    apart[groups == 3] += 5.0
+    far = latent_row(apart, ref, groups)
+    assert far["latent_js_std"] > 0.1 and far["latent_js"] > alike["latent_js"]
+    assert "latent_js_std" not in latent_row(school, ref, np.zeros(200, int))  # one school: no spread
 
 
 def test_reference_helpers():

@@ -241,6 +241,8 @@ class Reference:
     spec: ReferenceSpec
     scene: object
     held_stats: dict
+    train_stats: dict
+    """The five statistics of the training block's tracks: the recording against its own held-out block."""
     held_z: np.ndarray
     train_z: np.ndarray
     train_transitions: np.ndarray
@@ -267,15 +269,16 @@ def _drawn(spec: ReferenceSpec, data: Path, scene):
     return got
 
 
-def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1) -> Reference:
-    """Draw the entry's segment in its scene, split it, encode its clips (under the symmetries that
-    suit the entry) and measure its held-out statistics (positions in metres of the scene's world)."""
+def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1, scene=None) -> Reference:
+    """Draw the entry's segment in its scene (or in ``scene``, a ReferenceScene), split it, encode its
+    clips (under the symmetries that suit the entry) and measure its held-out and training statistics
+    (positions in metres of the scene's world)."""
     from ..metrics import collective_statistics
     from ..video.clips import TEST, TRAIN
     from ..video.reference import load_scene, symmetric_copies
     from ..video.windows import TARGET_FPS, resample_indices, split_windows
 
-    scene = load_scene(spec.scene)
+    scene = load_scene(spec.scene) if scene is None else scene
     seg = load_segment(spec, data)
     a, _ = spec.frames
     frames, rate = _drawn(spec, data, scene)
@@ -312,9 +315,10 @@ def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1) -> R
         p = np.asarray(pairs)
         per_copy = [train_z[k * n_train:(k + 1) * n_train] for k in range(len(train_z) // n_train)]
         trans = np.concatenate([np.concatenate([z[p[:, 0]], z[p[:, 1]]], axis=1) for z in per_copy])
-    world = scene.px_to_world(seg.positions[boundary:] + 0.5)
-    held = collective_statistics(world, seg.fps, scene.species_config.body_length)
-    return Reference(spec, scene, held, held_z, train_z, trans, a + boundary, rotation, int(keep.sum()))
+    bl = scene.species_config.body_length
+    held = collective_statistics(scene.px_to_world(seg.positions[boundary:] + 0.5), seg.fps, bl)
+    train = collective_statistics(scene.px_to_world(seg.positions[:boundary] + 0.5), seg.fps, bl)
+    return Reference(spec, scene, held, train, held_z, train_z, trans, a + boundary, rotation, int(keep.sum()))
 
 
 def main(argv=None) -> int:

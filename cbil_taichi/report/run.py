@@ -19,6 +19,10 @@ Measured (settings in :class:`ReportSettings`; docs/report.md has the definition
   simulator and the priors are deterministic); mean and std over ``apd_states`` initial states;
 * normalised task return (mean, std over episodes) and collisions per fish-minute: ``cbil evaluate``'s
   evaluation (:func:`cbil_taichi.env.evaluation.evaluate`) in the scene's cage; not for the task 'none'.
+
+Beside the methods, one row ``real`` per entry: the recording's own training block measured against its
+held-out block as every method is (latent JS, Frechet, the five statistics), the floor below which the
+column cannot tell a method from real fish.
 """
 
 from __future__ import annotations
@@ -38,8 +42,10 @@ NOCLUST = "cbil_noclust"
 """The clustering ablation when it is shipped as its own prior (``<prior>_noclust.npz``)."""
 RULES = ("boids", "rules")
 METHODS = LEARNED + RULES
+REAL = "real"
+"""The row of the recording's own training block against its held-out block: how close real fish come."""
 STATS = ("polarisation", "milling", "nearest_neighbour_distance", "speed", "turning_rate")
-COLUMNS = ("entry", "task", "direction", "scene", "method", "prior", "status", "latent_js", "frechet",
+COLUMNS = ("entry", "task", "direction", "scene", "method", "prior", "status", "latent_js", "latent_js_std", "frechet",
            *(f"js_{k}" for k in STATS), "js_mean5", "apd", "apd_std", "task_return", "task_return_std",
            "collisions_per_fish_minute", "training_steps")
 """The columns of report.csv, in order (empty where a value does not apply; see docs/report.md)."""
@@ -228,14 +234,26 @@ def evaluate_in(env, policy, seed: int, seconds: float) -> dict:
     return row
 
 
-def latent_row(z: np.ndarray, ref) -> dict:
+def latent_row(z: np.ndarray, ref, groups: np.ndarray | None = None) -> dict:
+    """Latent JS and Frechet distance of ``z`` to the held-out clips; with ``groups`` (the school of each
+    row, at least 3 of them) also ``latent_js_std``, the leave-one-school-out jackknife's standard error."""
     from ..metrics import frechet_distance, js_divergence
 
-    return {"latent_js": float(js_divergence(z, ref.held_z, seed=0)), "frechet": float(frechet_distance(z, ref.held_z))}
+    row = {"latent_js": float(js_divergence(z, ref.held_z, seed=0)), "frechet": float(frechet_distance(z, ref.held_z))}
+    if groups is not None and len(np.unique(groups)) >= 3:
+        ids = np.unique(groups)
+        loo = np.array([js_divergence(z[groups != g], ref.held_z, seed=0) for g in ids])
+        row["latent_js_std"] = float(np.sqrt((len(ids) - 1) / len(ids) * np.sum((loo - loo.mean()) ** 2)))
+    return row
+
+
+def real_row(ref) -> dict:
+    """The recording's training block against its held-out block, measured as every method is."""
+    return {**latent_row(ref.train_z, ref), **_stats_js(ref.train_stats, ref)}
 
 
 def stats_row(pos: np.ndarray, ref, species) -> dict:
-    from ..metrics import collective_statistics, compare_collective
+    from ..metrics import collective_statistics
 
     samples = {k: [] for k in STATS}
     for e in range(len(pos)):
@@ -244,6 +262,12 @@ def stats_row(pos: np.ndarray, ref, species) -> dict:
     gen = {k: np.concatenate(v) for k, v in samples.items()}
     if any(len(v) == 0 for v in gen.values()):
         return {}
+    return _stats_js(gen, ref)
+
+
+def _stats_js(gen: dict, ref) -> dict:
+    from ..metrics import compare_collective
+
     js = compare_collective(gen, ref.held_stats)
     out = {f"js_{k}": float(js[k]) for k in STATS}
     out["js_mean5"] = float(np.mean([js[k] for k in STATS]))
@@ -349,7 +373,7 @@ def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | 
                 pos, clips = runner.rollout(factory)
                 z = mvae.encode(clips.astype(np.float32))
                 latents[spec.name][method] = z
-                row.update(latent_row(z, ref))
+                row.update(latent_row(z, ref, np.repeat(np.arange(len(pos)), len(z) // len(pos))))
                 row.update(stats_row(pos, ref, runner.species))
             else:
                 row["status"] = "no reference"
@@ -360,6 +384,9 @@ def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | 
                            collisions_per_fish_minute=tr["collisions_per_fish_minute"])
             rows.append(row)
             bar.update(1)
+        if ref is not None:
+            rows.append({"entry": spec.name, "task": spec.task, "direction": spec.direction or "",
+                         "scene": spec.scene, "method": REAL, "prior": "", "status": "ok", **real_row(ref)})
         cbil = find_prior(priors, spec.prior, "cbil")
         if cbil is not None:
             meta = json.loads(cbil.with_suffix(".json").read_text())

@@ -20,6 +20,8 @@ PAPER = {
     "ablation_js": {"w/o": (0.65, 0.74, 0.56, 0.51), "w/": (0.58, 0.52, 0.42, 0.37)},
 }
 PAPER_ENTRIES = ("circling_cw", "circling_ccw", "aggregation", "alignment")
+LABELS = {"real": "real fish, training block"}
+"""Row labels of report.md where the method's name alone would not say what the row is."""
 STAT_SHORT = {"polarisation": "polar.", "milling": "milling", "nearest_neighbour_distance": "NND",
               "speed": "speed", "turning_rate": "turning"}
 
@@ -81,7 +83,8 @@ def _table(rows, entries, methods, key, digits=3, std=None) -> list[str]:
     for m in methods:
         if not any(_by(rows, n, m) for n in names):
             continue
-        out.append(f"| {m} | " + " | ".join(_value(_by(rows, n, m), key, digits, std) for n in names) + " |")
+        out.append(f"| {LABELS.get(m, m)} | " + " | ".join(_value(_by(rows, n, m), key, digits, std) for n in names)
+                   + " |")
     return out
 
 
@@ -114,14 +117,18 @@ def _checks(rows, entry) -> list[str]:
         wins = sum(round(float(rcb[f"js_{k}"]), 3) < round(float(rb[f"js_{k}"]), 3) for k in STATS)
         out.append(f"collective statistics closer than Boids' on at least 4 of 5: "
                    f"{'holds' if wins >= 4 else 'does not hold'} ({wins} of 5)")
+    real = v("real")
+    if real is not None:
+        out.append(f"the recording's own training block scores {real:.3f} against the same held-out block")
     return out
 
 
 def write_markdown(path: Path, result: dict, entries) -> None:
-    from .run import LEARNED, METHODS, NOCLUST, STATS
+    from .run import LEARNED, METHODS, NOCLUST, REAL, STATS
 
     rows = result["rows"]
-    methods = list(METHODS) + [NOCLUST]
+    methods = list(METHODS) + [NOCLUST, REAL]
+    simulated = methods[:-1]  # APD and task return are of controllers, not of the recording
     s = result["settings"]
     lines = ["# cbil report", "",
              f"Command: `{result.get('command', 'cbil report')}`; wall time {result.get('wall_s', 0):.0f} s. "
@@ -146,8 +153,10 @@ def write_markdown(path: Path, result: dict, entries) -> None:
                      f"({r['symmetric_copies']}) | {r['rotation']:+.3f} |")
     for name, why in result["skipped"].items():
         lines.append(f"\nSkipped {name}: {why}.")
-    lines += ["", "## Main table: JS divergence of MVAE latents to the held-out reference", ""]
-    lines += _table(rows, entries, methods, "latent_js")
+    lines += ["", "## Main table: JS divergence of MVAE latents to the held-out reference", "",
+              "+- the leave-one-school-out jackknife's standard error (where there are 3 schools or more). The last "
+              "row is the recording's own training block against its held-out block: the floor of the column.", ""]
+    lines += _table(rows, entries, methods, "latent_js", 3, "latent_js_std")
     paper_cols = [e.name for e in entries if e.name in PAPER_ENTRIES]
     if paper_cols:
         lines += ["", "The paper's published values (Wu, Dou et al. 2024, Table 'Normalized JS Divergence'; their "
@@ -159,11 +168,11 @@ def write_markdown(path: Path, result: dict, entries) -> None:
     lines += ["", "## Frechet distance on MVAE features (not the paper's FID scale)", ""]
     lines += _table(rows, entries, methods, "frechet", 2)
     lines += ["", "## APD (positions in body lengths; mean +- std over initial states)", ""]
-    lines += _table(rows, entries, methods, "apd", 2, "apd_std")
+    lines += _table(rows, entries, simulated, "apd", 2, "apd_std")
     lines += ["", "## Normalised task return (mean +- std over episodes)", ""]
-    lines += _table(rows, entries, methods, "task_return", 3, "task_return_std")
+    lines += _table(rows, entries, simulated, "task_return", 3, "task_return_std")
     lines += ["", "Collisions per fish-minute:", ""]
-    lines += _table(rows, entries, methods, "collisions_per_fish_minute", 2)
+    lines += _table(rows, entries, simulated, "collisions_per_fish_minute", 2)
     lines += ["", "## Collective statistics: JS divergence to the held-out tracks", ""]
     for e in entries:
         if e.name not in result["references"]:
@@ -174,7 +183,8 @@ def write_markdown(path: Path, result: dict, entries) -> None:
             r = _by(rows, e.name, m)
             if r is None:
                 continue
-            lines.append(f"| {m} | " + " | ".join(_value(r, f"js_{k}") for k in STATS) + f" | {_value(r, 'js_mean5')} |")
+            lines.append(f"| {LABELS.get(m, m)} | " + " | ".join(_value(r, f"js_{k}") for k in STATS)
+                         + f" | {_value(r, 'js_mean5')} |")
         lines.append("")
     lines += ["## Ablation: implicit-state clustering", "",
               "| entry | without clustering (prior) | JS w/o | JS w/ | Frechet w/o | Frechet w/ | return w/o | return w/ |",
