@@ -281,6 +281,45 @@ class SilhouetteRenderer:
         return c, ex, ey, ez
 
     @ti.func
+    def _ray_hits_body(self, o, d, c, ex, ey, ez, sa, sb, sc, rb):
+        """1 if the ray o + t d (t > 0) meets the ellipsoid of semi-axes (sa, sb, sc) along (ex, ey, ez)
+        about c (rb: its bounding radius), else 0."""
+        hit = 0
+        t0 = (c - o).dot(d)
+        if t0 + rb > 0:
+            # start the ray just before the ellipsoid: a far eye would cost the quadratic its precision
+            w = o + d * ti.max(t0 - 2.0 * rb, 0.0) - c
+            ol = ti.Vector([w.dot(ex) / sa, w.dot(ey) / sb, w.dot(ez) / sc])
+            dl = ti.Vector([d.dot(ex) / sa, d.dot(ey) / sb, d.dot(ez) / sc])
+            qa = dl.dot(dl)
+            qb = ol.dot(dl)
+            disc = qb * qb - qa * (ol.dot(ol) - 1.0)
+            if disc >= 0:
+                if ti.sqrt(disc) - qb > 0:  # the far intersection is ahead of the eye
+                    hit = 1
+        return hit
+
+    @ti.func
+    def _ray_hits_fin(self, o, d, c, centre, ex, ey, ez, bl, rb):
+        """1 if the ray o + t d (t > 0) meets the caudal fin (in the plane through c normal to ez, its
+        outline from fin_length, fin_notch and fin_half_span; centre and rb bound it), else 0."""
+        hit = 0
+        t0 = (centre - o).dot(d)
+        den = d.dot(ez)
+        if t0 + rb > 0 and ti.abs(den) > 1e-6:
+            o2 = o + d * ti.max(t0 - 2.0 * rb, 0.0)
+            t = (c - o2).dot(ez) / den
+            if t > 0:
+                p = o2 + d * t - c
+                fu = -p.dot(ex) / bl
+                fv = ti.abs(p.dot(ey)) / (bl * self.fin_half_span)
+                lead = self.fin_length * fv * fv
+                trail = ti.max(self.fin_notch + (self.fin_length - self.fin_notch) * ti.pow(fv, 0.6), lead)
+                if fv <= 1.0 and fu >= lead and fu <= trail:
+                    hit = 1
+        return hit
+
+    @ti.func
     def _draw(self, e, k, pos, q, bl, phase, amp, bend):
         """Pose primitive k of one fish and light the pixels of frame e it covers."""
         is_fin = k == self.num_samples
@@ -295,17 +334,8 @@ class SilhouetteRenderer:
             for v in range(v0, v1 + 1):
                 for u in range(u0, u1 + 1):
                     o, d = self._ray(u, v)
-                    t0 = (c - o).dot(d)
-                    if t0 + rb > 0:
-                        w = o + d * ti.max(t0 - 2.0 * rb, 0.0) - c
-                        ol = ti.Vector([w.dot(ex) / sa, w.dot(ey) / sb, w.dot(ez) / sc])
-                        dl = ti.Vector([d.dot(ex) / sa, d.dot(ey) / sb, d.dot(ez) / sc])
-                        qa = dl.dot(dl)
-                        qb = ol.dot(dl)
-                        disc = qb * qb - qa * (ol.dot(ol) - 1.0)
-                        if disc >= 0:
-                            if ti.sqrt(disc) - qb > 0:  # the far intersection is ahead of the eye
-                                self.frames[e, v, u] = ti.u8(1)
+                    if self._ray_hits_body(o, d, c, ex, ey, ez, sa, sb, sc, rb) == 1:
+                        self.frames[e, v, u] = ti.u8(1)
         else:
             rb = self.fin_radius * bl
             centre = c - ex * (0.5 * self.fin_length * bl)
@@ -313,20 +343,8 @@ class SilhouetteRenderer:
             for v in range(v0, v1 + 1):
                 for u in range(u0, u1 + 1):
                     o, d = self._ray(u, v)
-                    t0 = (centre - o).dot(d)
-                    den = d.dot(ez)
-                    if t0 + rb > 0 and ti.abs(den) > 1e-6:
-                        o2 = o + d * ti.max(t0 - 2.0 * rb, 0.0)
-                        t = (c - o2).dot(ez) / den
-                        if t > 0:
-                            p = o2 + d * t - c
-                            fu = -p.dot(ex) / bl
-                            fv = ti.abs(p.dot(ey)) / (bl * self.fin_half_span)
-                            lead = self.fin_length * fv * fv
-                            trail = ti.max(self.fin_notch + (self.fin_length - self.fin_notch) * ti.pow(fv, 0.6),
-                                           lead)
-                            if fv <= 1.0 and fu >= lead and fu <= trail:
-                                self.frames[e, v, u] = ti.u8(1)
+                    if self._ray_hits_fin(o, d, c, centre, ex, ey, ez, bl, rb) == 1:
+                        self.frames[e, v, u] = ti.u8(1)
         if k == 0:  # sub-pixel guarantee: the pixel of the fish's centre
             pu, pv, ok = self._project(pos)
             if ok == 1 and pu >= 0 and pv >= 0 and pu < self._cam[1] and pv < self._cam[2]:

@@ -143,17 +143,7 @@ class SupersampledRenderer(SilhouetteRenderer):
                         if hit == 0:
                             px, py = self._sample(u, v, s)
                             o, d = self._ray_at(px, py)
-                            t0 = (c - o).dot(d)
-                            if t0 + rb > 0:
-                                w = o + d * ti.max(t0 - 2.0 * rb, 0.0) - c
-                                ol = ti.Vector([w.dot(ex) / sa, w.dot(ey) / sb, w.dot(ez) / sc])
-                                dl = ti.Vector([d.dot(ex) / sa, d.dot(ey) / sb, d.dot(ez) / sc])
-                                qa = dl.dot(dl)
-                                qb = ol.dot(dl)
-                                disc = qb * qb - qa * (ol.dot(ol) - 1.0)
-                                if disc >= 0:
-                                    if ti.sqrt(disc) - qb > 0:
-                                        hit = 1
+                            hit = self._ray_hits_body(o, d, c, ex, ey, ez, sa, sb, sc, rb)
                     if hit == 1:
                         self.frames[e, v, u] = ti.u8(1)
         else:
@@ -170,20 +160,7 @@ class SupersampledRenderer(SilhouetteRenderer):
                         if hit == 0:
                             px, py = self._sample(u, v, s)
                             o, d = self._ray_at(px, py)
-                            t0 = (centre - o).dot(d)
-                            den = d.dot(ez)
-                            if t0 + rb > 0 and ti.abs(den) > 1e-6:
-                                o2 = o + d * ti.max(t0 - 2.0 * rb, 0.0)
-                                t = (c - o2).dot(ez) / den
-                                if t > 0:
-                                    p = o2 + d * t - c
-                                    fu = -p.dot(ex) / bl
-                                    fv = ti.abs(p.dot(ey)) / (bl * self.fin_half_span)
-                                    lead = self.fin_length * fv * fv
-                                    trail = ti.max(self.fin_notch + (self.fin_length - self.fin_notch)
-                                                   * ti.pow(fv, 0.6), lead)
-                                    if fv <= 1.0 and fu >= lead and fu <= trail:
-                                        hit = 1
+                            hit = self._ray_hits_fin(o, d, c, centre, ex, ey, ez, bl, rb)
                     if hit == 1:
                         self.frames[e, v, u] = ti.u8(1)
         if k == 0:  # sub-pixel guarantee: the pixel of the fish's centre
