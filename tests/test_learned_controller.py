@@ -1,4 +1,5 @@
-"""LearnedController: exact per-step actions by default, staggered decisions with held outputs."""
+"""LearnedController: exact per-step actions by default, staggered decisions with held outputs; reset() of every
+stateful controller."""
 
 from importlib import resources
 from pathlib import Path
@@ -83,3 +84,39 @@ def test_bad_decision_period_is_one_line_user_error(prior, period):
     with pytest.raises(UserError, match="decision_period") as exc:
         LearnedController(prior, TaskConfig(name="circling"), decision_period=period)
     assert "\n" not in str(exc.value)
+
+
+def _state(s):
+    return [f.to_numpy() for f in (s.pos, s.yaw, s.pitch, s.speed, s.body_length)]
+
+
+@pytest.mark.parametrize("kind", ["learned", "rules", "random"])
+def test_reset_starts_over_as_a_newly_bound_controller(prior, kind):
+    """reset() on the bound school acts as a new controller bound there would: goals drawn again from
+    the seed, the decision schedule and the random walk's noise from their start."""
+    from cbil_taichi.controllers.random_walk import RandomWalkController
+    from cbil_taichi.controllers.registry import WithTaskState
+
+    task = TaskConfig(name="circling", direction="both")
+    make = {"learned": lambda: LearnedController(prior, task, seed=5, precision="float32", decision_period=3),
+            "rules": lambda: WithTaskState(task, "rules", seed=5),
+            "random": lambda: RandomWalkController(seed=5)}[kind]
+    s = School(load_species("tuna"), CageConfig(), SimConfig(num_agents=20, num_envs=4, seed=2))
+    s.reset(2)
+    start = _state(s)
+    used = make()
+    used.bind(s)
+    for _ in range(4):
+        s.step(used.act(s).copy())
+    if hasattr(used, "tasks"):  # a goal changed since the start
+        used.tasks.direction_sign.from_numpy(-used.tasks.direction_sign.to_numpy())
+    s.set_state(*start)
+    used.reset()
+    fresh = make()
+    fresh.bind(s)
+    if hasattr(used, "tasks"):
+        np.testing.assert_array_equal(used.tasks.direction_sign.to_numpy(), fresh.tasks.direction_sign.to_numpy())
+    for _ in range(3):
+        a = used.act(s).copy()
+        np.testing.assert_array_equal(a, fresh.act(s))
+        s.step(a)

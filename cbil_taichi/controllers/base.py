@@ -21,6 +21,11 @@ class Controller(abc.ABC):
         self.school = school
         self._actions = np.zeros((school.num_agents, 3), np.float32)
 
+    def reset(self) -> None:
+        """Start over on the bound school as a newly built and bound controller would (goals drawn again
+        from the seed, nothing held from earlier steps), allocating and compiling nothing. Rules without
+        state between steps have nothing to do."""
+
     @abc.abstractmethod
     def act(self, school) -> np.ndarray:
         """Actions [E*N, 3] float32 for the school's current state."""

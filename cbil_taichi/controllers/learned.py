@@ -90,6 +90,13 @@ class LearnedController(Controller):
         self._held = np.zeros((school.num_agents, self.prior.act_dim), np.float32)
         self._decisions = 0
 
+    def reset(self) -> None:
+        self.tasks.reset(np.random.default_rng(self.seed))
+        if self.base is not None:
+            self.base.reset()
+        self._held.fill(0.0)
+        self._decisions = 0
+
     def act(self, school) -> np.ndarray:
         base = None if self.base is None else self.base.act(school)
         if self.decision_period == 1:

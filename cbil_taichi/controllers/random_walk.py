@@ -28,6 +28,7 @@ class RandomWalkController(Controller):
     name = "random"
 
     def __init__(self, seed: int = 0, params: RandomWalkParams = RandomWalkParams()):
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.persistence_s = float(params.persistence_s)
         self.wall_look = float(params.wall_look)
@@ -35,6 +36,10 @@ class RandomWalkController(Controller):
     def bind(self, school) -> None:
         super().bind(school)
         self._wander = self.rng.normal(size=(school.num_agents, 3)).astype(np.float32)
+
+    def reset(self) -> None:
+        self.rng = np.random.default_rng(self.seed)
+        self._wander = self.rng.normal(size=(self.school.num_agents, 3)).astype(np.float32)
 
     def act(self, school) -> np.ndarray:
         a = school.dt / self.persistence_s

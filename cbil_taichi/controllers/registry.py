@@ -108,6 +108,10 @@ class WithTaskState(Controller):
         self.inner = rule_controller(self.rule, self.tasks, self.overrides, self.length_scale, self.seed)
         self.inner.bind(school)
 
+    def reset(self) -> None:
+        self.tasks.reset(np.random.default_rng(self.seed))
+        self.inner.reset()
+
     def act(self, school) -> np.ndarray:
         return self.inner.act(school)
 

@@ -190,15 +190,18 @@ class Runner:
 
         s, school = self.s, self.apd_school
         bl = float(self.species.body_length)
-        values = []
+        values, ctrl = [], None
         for k in range(s.apd_states):
             school.reset(s.seed + 1000 + k, heading="spread", spread_deg=45.0)
             n = self.fish
             tile = lambda a: np.tile(a[:n], (s.apd_trajectories,) + (1,) * (a.ndim - 1))  # noqa: E731
             school.set_state(tile(school.pos.to_numpy()), tile(school.yaw.to_numpy()), tile(school.pitch.to_numpy()),
                              tile(school.speed.to_numpy()), tile(school.body_length.to_numpy()))
-            ctrl = factory()
-            ctrl.bind(school)
+            if ctrl is None:
+                ctrl = factory()
+                ctrl.bind(school)
+            else:  # as a new controller would start, without compiling its kernels again
+                ctrl.reset()
             _same_goal(ctrl)
             rng = np.random.default_rng(s.seed + k)
             traj = np.zeros((s.apd_frames, school.num_agents, 3))
