@@ -32,6 +32,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reference_data import data_root  # noqa: E402
 from machine import cpu_description  # noqa: E402
 
 from cbil_taichi.config import CageConfig, SimConfig, TaskConfig, load_species
@@ -214,8 +215,7 @@ def imitation_rates(args):
     from cbil_taichi.video.reference import load_scene
 
     scene = load_scene("zebrafish_tank")
-    real = Path(__file__).resolve().parents[2] / "shared" / "data" / "idtrackerai_zebrafish8" / \
-        "test_trajectories_idtrackerai.npy"
+    real = data_root() / "idtrackerai_zebrafish8" / "test_trajectories_idtrackerai.npy"
     with tempfile.TemporaryDirectory() as tmp:
         ref = real
         if not real.is_file():  # synthetic fish milling in the tank, in the recording's pixels

@@ -26,6 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from reference_data import data_root  # noqa: E402
 
 GOOD_FRAMES = (100, 300)
 MAIN = ("nearest_neighbour_distance", "speed", "polarisation")
@@ -119,7 +120,7 @@ def compare(name: str, prior_path: str | None, ref_stats: dict, args, body_lengt
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
+    ap.add_argument("--data", default=str(data_root()))
     ap.add_argument("--prior", default=str(ROOT / "cbil_taichi" / "priors" / "jackdaw_alignment.npz"))
     ap.add_argument("--controllers", default="prior,boids,rules")
     ap.add_argument("--episodes", type=int, default=6)

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -69,7 +71,7 @@ def main() -> int:
     if args.entry not in specs:
         print(f"error: unknown --entry {args.entry}; known: {', '.join(specs)}", file=sys.stderr)
         return 2
-    data = data_folder(args.data) or ROOT.parent / "shared" / "data"
+    data = data_folder(args.data) or data_root()
     spec = specs[args.entry]
     if not spec.path(data).is_file():
         print(f"error: {spec.path(data)} not found; pass --data DIR (the folder of the recordings)", file=sys.stderr)

@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "idtrackerai_zebrafish8"
+DATA = data_root() / "idtrackerai_zebrafish8"
 VIDEO_FPS = 28.07
 
 

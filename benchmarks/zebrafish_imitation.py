@@ -31,8 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "idtrackerai_zebrafish8"
+DATA = data_root() / "idtrackerai_zebrafish8"
 STATS = ("polarisation", "milling", "nearest_neighbour_distance", "speed", "turning_rate")
 SHORT = {"polarisation": "polar.", "milling": "milling", "nearest_neighbour_distance": "NND",
          "speed": "speed", "turning_rate": "turning"}

@@ -19,6 +19,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+
 ROOT = Path(__file__).resolve().parents[1]
 PCT = [5, 25, 50, 75, 95, 99]
 
@@ -64,7 +66,7 @@ def show(name: str, st: dict, unit: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
+    ap.add_argument("--data", default=str(data_root()))
     ap.add_argument("--smooth-s", type=float, default=0.1)
     args = ap.parse_args()
     data = Path(args.data)
