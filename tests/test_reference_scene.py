@@ -148,6 +148,37 @@ def test_scene_renderer_draws_a_school_inside_the_tank(scene):
     assert np.all(share > 0.003) and np.all(share < 0.02)  # 8 fish of ~3 px: about 1 % of the frame
 
 
+def test_a_school_drawn_from_its_own_tracks_looks_as_rendered(scene, tmp_path):
+    """Imitation compares rendered schools with recordings drawn from their tracks: the two paths must draw
+    one school alike (the tracks' path knows no pitch and takes headings from the motion, so not exactly)."""
+    from cbil_taichi.controllers.registry import rule_controller
+    from cbil_taichi.sim.school import School
+    from cbil_taichi.video.reference import draw_track_frames
+
+    school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, seed=0, mode="animation"))
+    school.reset(0)
+    controller = rule_controller("boids", length_scale=0.037)
+    controller.bind(school)
+    renderer = make_scene_renderer(scene, 1, scene.fish)
+    positions, rendered = [], []
+    for _ in range(40):
+        school.step(controller.act(school))
+        positions.append(school.pos.to_numpy())
+        rendered.append(renderer.render_school(school)[0].copy())
+    positions, rendered = np.array(positions), np.array(rendered)
+    (cx, cy), m = scene.tank_center_px, scene.metres_per_px
+    track = tmp_path / "school.npy"
+    np.save(track, np.stack([positions[..., 0] / m + cx - 0.5, positions[..., 2] / m + cy - 0.5], axis=-1))
+    drawn, fps = draw_track_frames(track, scene, fps=30.0)
+    assert fps == 30.0 and drawn.shape == rendered.shape
+
+    def iou(a, b):
+        return (a & b).sum() / (a | b).sum()
+
+    assert iou(drawn[5:], rendered[5:]) > 0.7  # 0.79 when written; the first frames lack a heading history
+    assert iou(drawn[5:], rendered[5:, :, ::-1]) < 0.3  # mirrored: the check sees where the fish are
+
+
 def test_silhouette_centroid_sits_ahead_of_the_body_centre(scene):
     c = silhouette_centroid_bl(scene.rig_params)
     assert 0.05 < c < 0.15  # the head end is the wide end

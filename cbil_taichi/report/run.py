@@ -45,8 +45,8 @@ METHODS = LEARNED + RULES
 REAL = "real"
 """The row of the recording's own training block against its held-out block: how close real fish come."""
 STATS = ("polarisation", "milling", "nearest_neighbour_distance", "speed", "turning_rate")
-COLUMNS = ("entry", "task", "direction", "scene", "method", "prior", "status", "latent_js", "latent_js_std", "frechet",
-           *(f"js_{k}" for k in STATS), "js_mean5", "apd", "apd_std", "task_return", "task_return_std",
+COLUMNS = ("entry", "task", "direction", "scene", "method", "prior", "status", "latent_js", "latent_js_std",
+           "frechet", *(f"js_{k}" for k in STATS), "js_mean5", "apd", "apd_std", "task_return", "task_return_std",
            "collisions_per_fish_minute", "training_steps")
 """The columns of report.csv, in order (empty where a value does not apply; see docs/report.md)."""
 
