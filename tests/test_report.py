@@ -134,6 +134,29 @@ def test_prior_naming_convention(tmp_path):
     assert find_ablation(tmp_path, "turn") == (None, "not trained")
 
 
+def test_training_curve_from_the_run_else_the_prior_else_its_final_point(tmp_path):
+    from cbil_taichi.report.run import training_curve
+
+    prior = tmp_path / "p.npz"
+    meta = {"training_command": "cbil train --out runs/gone --task circling", "steps": 3000,
+            "final_task_return": 0.9, "training_curve": {"agent_steps": [1000, 2000, 3000],
+                                                         "task_return": [0.2, 0.5, 0.8]}}
+    prior.with_suffix(".json").write_text(json.dumps(meta))
+    carried = training_curve(prior, tmp_path)
+    assert carried["steps"] == [1000.0, 2000.0, 3000.0] and carried["task_return"] == [0.2, 0.5, 0.8]
+    assert "training curve" in carried["source"]
+    log = tmp_path / "runs" / "gone" / "log.csv"
+    log.parent.mkdir(parents=True)
+    log.write_text("update,agent_steps,task_return\n1,1500,0.3\n2,3000,\n3,4500,0.7\n")
+    from_log = training_curve(prior, tmp_path)  # the run folder wins; a row without a return is skipped
+    assert from_log["steps"] == [1500.0, 4500.0] and from_log["task_return"] == [0.3, 0.7]
+    del meta["training_curve"]
+    prior.with_suffix(".json").write_text(json.dumps(meta))
+    log.unlink()
+    final = training_curve(prior, tmp_path)
+    assert final["steps"] == [3000.0] and final["task_return"] == [0.9] and "final only" in final["source"]
+
+
 def test_latent_js_jackknife():
     """The spread is over schools: near zero for schools alike, large when one school is elsewhere."""
     from types import SimpleNamespace

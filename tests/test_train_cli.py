@@ -33,6 +33,9 @@ def test_tiny_run_writes_log_checkpoint_and_prior(tiny_run):
     assert meta["steps"] == 2048 and 0.0 <= meta["final_task_return"] <= 1.0
     assert meta["final_eval_seconds"] == 1.0  # --eval-seconds reaches the final evaluation
     assert "cbil train" in meta["training_command"]
+    curve = meta["training_curve"]  # the log's task return against agent-steps travels with the prior
+    assert curve["agent_steps"] == [int(r["agent_steps"]) for r in log] and curve["agent_steps"][-1] == 2048
+    assert curve["task_return"] == [round(float(r["task_return"]), 4) for r in log]
 
 
 def test_resume_continues_without_duplicate_rows_from_a_run_started_before_newer_run_fields(tiny_run, tmp_path):

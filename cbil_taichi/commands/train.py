@@ -177,6 +177,10 @@ def run(args) -> int:
     if trainer.imitation is not None:
         meta["imitation"] = {**trainer.imitation.summary(), "scene": args.scene, "style_weight": args.style_weight}
     meta["episode_seconds"] = args.episode_seconds
+    from ..learn.curves import read_training_curve
+
+    # the curve travels with the prior: the report's task-return figure needs no run folder
+    meta["training_curve"] = read_training_curve(Path(args.out) / "log.csv")
     if residual_on is not None:
         meta["residual_on"] = {"controller": residual_on, "params": residual_params}
     if args.init_prior is not None:

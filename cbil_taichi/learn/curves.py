@@ -8,6 +8,28 @@ import numpy as np
 from ..atomic import atomic_path
 
 
+def read_training_curve(log_csv: str | Path, most: int = 200) -> dict | None:
+    """{'agent_steps': [...], 'task_return': [...]} from a run's log.csv, at most ``most`` points evenly
+    spread over the run (first and last kept), or None when the log has no task return."""
+    log_csv = Path(log_csv)
+    if not log_csv.is_file():
+        return None
+    with open(log_csv, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    points = []
+    for r in rows:
+        try:
+            step, ret = float(r["agent_steps"]), float(r["task_return"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if np.isfinite(step) and np.isfinite(ret):
+            points.append((step, ret))
+    if not points:
+        return None
+    keep = np.unique(np.linspace(0, len(points) - 1, min(int(most), len(points))).round().astype(int))
+    return {"agent_steps": [int(points[i][0]) for i in keep], "task_return": [round(points[i][1], 4) for i in keep]}
+
+
 def plot_training_log(log_csv: str | Path, png: str | Path, keys=("task_return", "reward"),
                       target: float | None = 0.9, title: str = "") -> Path:
     """Plot ``keys`` of a run's log.csv against training minutes (and agent-steps) into ``png``."""

@@ -282,22 +282,25 @@ def _stats_js(gen: dict, ref) -> dict:
 
 def training_curve(prior_path: Path | None, root: Path) -> dict:
     """{'steps', 'task_return', 'source'} of a prior's training: its run's log.csv when the folder its
-    training command wrote (``--out``, relative to ``root``) is here, else only the final figures of
-    its .json."""
+    training command wrote (``--out``, relative to ``root``) is here, else the curve its .json carries
+    (``cbil train`` writes one), else only the final figures of its .json."""
+    from ..learn.curves import read_training_curve
+
     if prior_path is None:
         return {}
     meta = json.loads(prior_path.with_suffix(".json").read_text())
     m = re.search(r"--out\s+(\S+)", str(meta.get("training_command", "")))
     if m:
         log = Path(root) / m.group(1) / "log.csv"
-        if log.is_file():
-            import csv
-
-            with open(log, newline="") as fh:
-                rows = list(csv.DictReader(fh))
-            if rows and "agent_steps" in rows[0] and "task_return" in rows[0]:
-                return {"steps": [float(r["agent_steps"]) for r in rows],
-                        "task_return": [float(r["task_return"]) for r in rows], "source": str(log)}
+        curve = read_training_curve(log, most=10**9)
+        if curve is not None:
+            return {"steps": [float(v) for v in curve["agent_steps"]], "task_return": curve["task_return"],
+                    "source": str(log)}
+    carried = meta.get("training_curve")
+    if carried and carried.get("agent_steps"):
+        return {"steps": [float(v) for v in carried["agent_steps"]],
+                "task_return": [float(v) for v in carried["task_return"]],
+                "source": f"{prior_path.with_suffix('.json').name} (its training curve)"}
     if "steps" in meta and meta.get("final_task_return") is not None:  # null: trained with --eval-seconds 0
         return {"steps": [float(meta["steps"])], "task_return": [float(meta["final_task_return"])],
                 "source": f"{prior_path.with_suffix('.json').name} (final only)"}
