@@ -124,19 +124,17 @@ def main() -> int:
             slow = retimed_copy(spec, data, args.retime, Path(tmp))
             ref_slow = build_reference(slow, Path(tmp), mvae)
             row_slow, _, _ = measured(ref_slow, scene)
-        print(f"3. recording retimed x{args.retime:g} (real speed median {np.median(ref.held_stats['speed']):.2f} -> "
+        print(f"3a. recording retimed x{args.retime:g} (real speed median {np.median(ref.held_stats['speed']):.2f} -> "
               f"{np.median(ref_slow.held_stats['speed']):.2f} BL/s): {row_slow['latent_js']:.3f} +- "
               f"{row_slow['latent_js_std']:.3f}")
     if args.depth_bl:
         depth = args.depth_bl * scene.species_config.body_length
         flat = dataclasses.replace(scene, cage=dataclasses.replace(scene.cage, depth=depth))
         row_flat, _, _ = measured(build_reference(spec, data, mvae, scene=flat), flat)
-        print(f"3. cage {depth:g} m deep ({args.depth_bl:g} body lengths) instead of {scene.cage.depth:g} m: "
+        print(f"3b. cage {depth:g} m deep ({args.depth_bl:g} body lengths) instead of {scene.cage.depth:g} m: "
               f"{row_flat['latent_js']:.3f} +- {row_flat['latent_js_std']:.3f}")
     # 4a: the first school's own positions, drawn as a reference is drawn
-    cx, cy = scene.tank_center_px
-    m = scene.metres_per_px
-    px = np.stack([pos[0, ..., 0] / m + cx - 0.5, pos[0, ..., 2] / m + cy - 0.5], axis=-1)
+    px = scene.world_to_px(pos[0])
     fd, track = tempfile.mkstemp(suffix=".npy")
     os.close(fd)
     try:

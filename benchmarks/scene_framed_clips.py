@@ -32,6 +32,7 @@ def scene_clips(scene, recording: Path, frames: tuple[int, int], sim_clips: int,
     schools rendered there (one school in five is test)."""
     from cbil_taichi.config import SimConfig, TaskConfig
     from cbil_taichi.controllers.registry import WithTaskState, rule_controller
+    from cbil_taichi.report.run import film_school
     from cbil_taichi.sim.school import School
     from cbil_taichi.video.clips import TEST, TRAIN, ClipSet
     from cbil_taichi.video.reference import make_scene_renderer, reference_windows
@@ -56,14 +57,8 @@ def scene_clips(scene, recording: Path, frames: tuple[int, int], sim_clips: int,
         else:
             ctrl = rule_controller(kind, length_scale=length_scale, seed=seed + k)
         ctrl.bind(school)
-        for _ in range(90):  # 3 s to leave the training start's layout
-            school.step(ctrl.act(school))
-        video = np.zeros((steps, envs, scene.res, scene.res), bool)
-        for s in range(steps):
-            school.step(ctrl.act(school))
-            video[s] = renderer.render_school(school)
-        clips = video.reshape(steps // t, t, envs, scene.res, scene.res).transpose(2, 0, 1, 3, 4)
-        parts.append(clips.reshape(-1, t, scene.res, scene.res))
+        _, clips = film_school(school, ctrl, renderer, 3.0, steps * school.dt, t)  # as cbil report films
+        parts.append(clips)
         splits.append(np.repeat(np.where(np.arange(envs) == envs - 1, TEST, TRAIN), steps // t).astype(np.uint8))
         sources.append(np.full(envs * (steps // t), f"sim:{scene.name}:{kind}:{task or ''}"))
     sim_set = ClipSet(np.concatenate(parts), np.concatenate(splits), np.concatenate(sources), ref.clips.fps)

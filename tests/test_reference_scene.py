@@ -166,9 +166,11 @@ def test_a_school_drawn_from_its_own_tracks_looks_as_rendered(scene, tmp_path):
         positions.append(school.pos.to_numpy())
         rendered.append(renderer.render_school(school)[0].copy())
     positions, rendered = np.array(positions), np.array(rendered)
-    (cx, cy), m = scene.tank_center_px, scene.metres_per_px
     track = tmp_path / "school.npy"
-    np.save(track, np.stack([positions[..., 0] / m + cx - 0.5, positions[..., 2] / m + cy - 0.5], axis=-1))
+    px = scene.world_to_px(positions)
+    world = scene.px_to_world(px + 0.5)  # the inverse, at the depth tracks are drawn at
+    np.testing.assert_allclose(world[..., [0, 2]], positions[..., [0, 2]], atol=1e-5)
+    np.save(track, px)
     drawn, fps = draw_track_frames(track, scene, fps=30.0)
     assert fps == 30.0 and drawn.shape == rendered.shape
 

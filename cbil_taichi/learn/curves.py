@@ -8,9 +8,9 @@ import numpy as np
 from ..atomic import atomic_path
 
 
-def read_training_curve(log_csv: str | Path, most: int = 200) -> dict | None:
+def read_training_curve(log_csv: str | Path, most: int | None = 200) -> dict | None:
     """{'agent_steps': [...], 'task_return': [...]} from a run's log.csv, at most ``most`` points evenly
-    spread over the run (first and last kept), or None when the log has no task return."""
+    spread over the run (first and last kept; None: every row), or None when the log has no task return."""
     log_csv = Path(log_csv)
     if not log_csv.is_file():
         return None
@@ -26,7 +26,8 @@ def read_training_curve(log_csv: str | Path, most: int = 200) -> dict | None:
             points.append((step, ret))
     if not points:
         return None
-    keep = np.unique(np.linspace(0, len(points) - 1, min(int(most), len(points))).round().astype(int))
+    count = len(points) if most is None else min(int(most), len(points))
+    keep = np.unique(np.linspace(0, len(points) - 1, count).round().astype(int))
     return {"agent_steps": [int(points[i][0]) for i in keep], "task_return": [round(points[i][1], 4) for i in keep]}
 
 

@@ -144,6 +144,27 @@ def _same_goal(ctrl) -> None:
 # ------------------------------------------------------------------------ measurements
 
 
+def film_school(school, ctrl, renderer, settle_s: float, seconds: float, clip_frames: int):
+    """Drive ``school`` with the bound ``ctrl`` for ``settle_s``, then film ``seconds`` more (whole clips of
+    ``clip_frames``) with ``renderer``: positions [E, F, N, 3] and clips [E * C, T, H, W], each school's clips
+    together, in time order."""
+    for _ in range(int(round(settle_s / school.dt))):
+        school.step(ctrl.act(school))
+    t = int(clip_frames)
+    steps = max(t, int(round(seconds / school.dt)) // t * t)
+    e, n = school.num_envs, school.agents_per_env
+    res_v, res_u = renderer.height, renderer.width
+    pos = np.zeros((steps, e * n, 3), np.float32)
+    frames = np.zeros((steps, e, res_v, res_u), bool)
+    for k in range(steps):
+        school.step(ctrl.act(school))
+        pos[k] = school.pos.to_numpy()
+        frames[k] = renderer.render_school(school)
+    pos = pos.reshape(steps, e, n, 3).transpose(1, 0, 2, 3)
+    clips = frames.reshape(steps // t, t, e, res_v, res_u).transpose(2, 0, 1, 3, 4).reshape(-1, t, res_v, res_u)
+    return pos, clips
+
+
 class Runner:
     """Schools, renderer and MVAE for one entry, reused by every method."""
 
@@ -169,20 +190,7 @@ class Runner:
         school.reset(s.seed, heading="spread", spread_deg=45.0)
         ctrl = factory()
         ctrl.bind(school)
-        for _ in range(int(round(s.settle_s / school.dt))):
-            school.step(ctrl.act(school))
-        t = int(self.mvae.config.clip_shape[0])
-        steps = max(t, int(round(s.seconds / school.dt)) // t * t)
-        e, res = s.episodes, self.scene.res
-        pos = np.zeros((steps, e * self.fish, 3), np.float32)
-        frames = np.zeros((steps, e, res, res), bool)
-        for k in range(steps):
-            school.step(ctrl.act(school))
-            pos[k] = school.pos.to_numpy()
-            frames[k] = self.renderer.render_school(school)
-        pos = pos.reshape(steps, e, self.fish, 3).transpose(1, 0, 2, 3)
-        clips = frames.reshape(steps // t, t, e, res, res).transpose(2, 0, 1, 3, 4).reshape(-1, t, res, res)
-        return pos, clips
+        return film_school(school, ctrl, self.renderer, s.settle_s, s.seconds, int(self.mvae.config.clip_shape[0]))
 
     def apd(self, factory) -> tuple[float, float]:
         """Mean and std over initial states of the APD of noisy trajectories from each (module notes)."""
@@ -292,7 +300,7 @@ def training_curve(prior_path: Path | None, root: Path) -> dict:
     m = re.search(r"--out\s+(\S+)", str(meta.get("training_command", "")))
     if m:
         log = Path(root) / m.group(1) / "log.csv"
-        curve = read_training_curve(log, most=10**9)
+        curve = read_training_curve(log, most=None)
         if curve is not None:
             return {"steps": [float(v) for v in curve["agent_steps"]], "task_return": curve["task_return"],
                     "source": str(log)}

@@ -236,6 +236,14 @@ class ReferenceScene:
         m = self.metres_per_px
         return np.stack([(xy[..., 0] - cx) * m, np.full(xy.shape[:-1], float(y)), (xy[..., 1] - cy) * m], axis=-1)
 
+    def world_to_px(self, points) -> np.ndarray:
+        """World points [..., 3] -> recording pixel coordinates [..., 2] of a track file (pixel index, the
+        inverse of ``px_to_world(xy + 0.5)``): how a simulated school is written as tracks of the recording."""
+        points = np.asarray(points, np.float64)
+        cx, cy = self.tank_center_px
+        m = self.metres_per_px
+        return np.stack([points[..., 0] / m + cx - 0.5, points[..., 2] / m + cy - 0.5], axis=-1)
+
     @property
     def tank_image_box(self) -> tuple[float, float, float, float]:
         """(u0, v0, u1, v1): the tank's box in clip pixels."""
