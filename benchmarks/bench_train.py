@@ -2,15 +2,18 @@
 
     python benchmarks/bench_train.py [--envs 16] [--fish 50] [--updates 3] [--threads N]
         [--style-envs 64] [--agents 10000] [--rounds 7] [--round-steps 10] [--inference-only]
+        [--imitation-scene zebrafish_tank|zebrafish_ring] [--style-input latents|latents+motion]
 
 1. training: agent-steps/s of whole PPO iterations (simulation, observations, rewards, policy
    sampling and PPO updates together), next to the environment alone with random actions in the
    same run (the ratio says how much of the time learning takes), and the same for a residual
    policy (the rule controller's kernel runs every step for its base actions);
 2. imitation: agent-steps/s of whole CBIL iterations in the zebrafish_tank scene (8 fish per
-   environment, as the recording): every step renders every environment, every 10 steps the
-   frozen MVAE encodes the finished clips and D scores them, D trains once per iteration; next
-   to task-only iterations ('--method task') of the same environments in the same run;
+   environment, as the recording; --imitation-scene zebrafish_ring: 6 fish in the ring corridor, trained
+   from ring trial 1, whose latents come from the cache after the first run): every step renders every
+   environment, every 10 steps the frozen MVAE encodes the finished clips (and with --style-input
+   latents+motion the clips' motion features are computed) and D scores them, D trains once per iteration;
+   next to task-only iterations ('--method task') of the same environments in the same run;
 3. inference: steps/s of a 10,000-agent animation-mode school driven by a policy (observation
    kernel, 4 x 128 policy forward pass, dynamics with collision resolution): the policy trained
    in part 1, plain and residual on the rule controller, and the shipped circling prior (exact
@@ -50,6 +53,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the inference measurement")
     ap.add_argument("--round-steps", type=int, default=10, help="steps per controller and round")
     ap.add_argument("--inference-only", action="store_true", help="skip the training and imitation parts")
+    ap.add_argument("--imitation-scene", default="zebrafish_tank", choices=("zebrafish_tank", "zebrafish_ring"))
+    ap.add_argument("--style-input", default="latents", choices=("latents", "latents+motion"))
     args = ap.parse_args()
     init_taichi(threads=args.threads)
     if args.threads:
@@ -127,7 +132,8 @@ def training_and_imitation(args, env, ppo) -> None:
     print(f"  residual training  {residual_rate:10,.0f} agent-steps/s   ({residual_rate / env_rate:.2f} of the env rate)")
 
     style_rate, plain_rate, agents = imitation_rates(args)
-    print(f"imitation: zebrafish_tank scene, {args.style_envs} envs x 8 fish = {agents} agents")
+    print(f"imitation: {args.imitation_scene} scene, style input {args.style_input}, {args.style_envs} envs x "
+          f"{agents // args.style_envs} fish = {agents} agents")
     print(f"  task only          {plain_rate:10,.0f} agent-steps/s")
     print(f"  cbil (style)       {style_rate:10,.0f} agent-steps/s   ({style_rate / plain_rate:.2f} of task only; "
           "render + encode + D)")
@@ -201,7 +207,7 @@ def inference_rates(args, prior, residual) -> dict:
 
 
 def imitation_rates(args):
-    """(cbil, task-only) agent-steps/s of whole PPO iterations in the zebrafish_tank scene."""
+    """(cbil, task-only) agent-steps/s of whole PPO iterations in the imitation scene."""
     import tempfile
     from pathlib import Path
 
@@ -214,8 +220,12 @@ def imitation_rates(args):
     from cbil_taichi.env.vec_env import SchoolEnv
     from cbil_taichi.video.reference import load_scene
 
-    scene = load_scene("zebrafish_tank")
+    scene = load_scene(args.imitation_scene)
     real = data_root() / "idtrackerai_zebrafish8" / "test_trajectories_idtrackerai.npy"
+    if scene.name == "zebrafish_ring":
+        real = data_root() / "epfl_zebrafish_ring6" / "trial_1_trajectories_nogaps.txt"
+        if not real.is_file():
+            sys.exit(f"the ring measurement needs {real} (set CBIL_DATA)")
     with tempfile.TemporaryDirectory() as tmp:
         ref = real
         if not real.is_file():  # synthetic fish milling in the tank, in the recording's pixels
@@ -224,7 +234,8 @@ def imitation_rates(args):
             pos = np.stack([490 + 300 * np.cos(t + ph), 470 + 300 * np.sin(t + ph)], axis=-1)
             ref = Path(tmp) / "tracks.npy"
             np.save(ref, {"trajectories": pos, "frames_per_second": 30.0, "body_length": 58.0}, allow_pickle=True)
-        imitation = build_imitation("cbil", [str(ref)], scene, args.style_envs, scene.fish)
+        imitation = build_imitation("cbil", [str(ref)], scene, args.style_envs, scene.fish,
+                                    style_input=args.style_input)
     rates = []
     for style in (imitation.style, None):
         env = SchoolEnv(scene.species_config, scene.cage, TaskConfig(name="none"), num_envs=args.style_envs,

@@ -232,6 +232,11 @@ class CageConfig:
     """Whether the top is a hard ceiling (fish: the water surface). Birds may set False: open sky,
     where the top is only a soft altitude band (the rule controllers and the bio reward steer away
     from it; it is neither a collision nor a clamp)."""
+    glancing_deg: float = 0.0
+    """Training only: a fish that touches a wall, the surface or the bottom while heading within this many
+    degrees of it glides along it (held at the wall margin) instead of colliding; 0: every touch is a
+    collision, as in the paper. Fish in a lab corridor swim along its walls (the ring's median distance to
+    a wall is half a body length), and a touch that ends the episode teaches a policy to crawl."""
 
     def bounds_y(self, kind: str = "fish") -> tuple[float, float]:
         """(bottom, top) in world y: fish live in [-depth, 0] under the surface at y = 0; birds in
@@ -296,6 +301,7 @@ class CageConfig:
                             f"remove it or set shape = 'ring'")
         if not isinstance(self.surface, bool):
             raise UserError(f"cage: surface = {self.surface!r} must be true or false")
+        _check_range("cage", "glancing_deg", self.glancing_deg, low=0.0, high=90.0)
         return self
 
 

@@ -90,14 +90,18 @@ class ShotSettings:
     .mp4 of the whole shot at its fps."""
 
 
-def shipped_prior(task: str, species: str | None = None) -> Path:
-    """Path of the prior shipped for ``task`` in cbil_taichi/priors/: ``<species>_<task>.npz`` when
-    there is one (the zebrafish prior learned from video is ``zebrafish_none.npz``), else ``<task>.npz``;
-    with ``species``, a UserError naming the tasks that do have a prior when that one is another species'."""
+def shipped_prior(task: str, species: str | None = None, scene: str | None = None) -> Path:
+    """Path of the prior shipped for ``task`` in cbil_taichi/priors/: in a reference scene with a prior of its
+    own, ``<scene>.npz`` (free swimming, ``task`` none: the ring's is ``zebrafish_ring.npz``); else
+    ``<species>_<task>.npz`` when there is one (the zebrafish prior learned from video is
+    ``zebrafish_none.npz``), else ``<task>.npz``; with ``species``, a UserError naming the tasks that do have
+    a prior when that one is another species'."""
     folder = resources.files("cbil_taichi.priors")
     path = Path(str(folder.joinpath(f"{task}.npz")))
     if species is not None and Path(str(folder.joinpath(f"{species}_{task}.npz"))).is_file():
         path = Path(str(folder.joinpath(f"{species}_{task}.npz")))
+    if scene is not None and task == "none" and Path(str(folder.joinpath(f"{scene}.npz"))).is_file():
+        path = Path(str(folder.joinpath(f"{scene}.npz")))
     if not path.is_file():
         raise UserError(f"no shipped motion prior for {task} ({path}); train one with "
                         f"`cbil train --task {task} --out runs/{task}` and pass --prior, or use --controller rules")
@@ -264,8 +268,9 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     if settings.scene is None and settings.cage == CageConfig() and widened != shot_cage(
             dataclasses.replace(settings, fish=1), species):
         log(f"{settings.fish:,} fish: the default cage is widened to {widened.width:.1f} m "
-            f"(at most {MAX_FISH_PER_M3:g} fish per m^3; pass a cage to choose another)")
-    log(f"simulated {settings.fish} {species.name} {task.name} for {settings.seconds:g} s "
+            f"(at most {MAX_FISH_PER_M3:g} fish per m^3; pass --cage-width to choose another)")
+    behaviour = "free swimming" if task.name == "none" else task.name
+    log(f"simulated {settings.fish} {species.name} {behaviour} for {settings.seconds:g} s "
         f"({cache.num_frames} frames at {cache.fps:g} fps, {controller.name} controller) in {t1 - t0:.1f} s")
     for path in written:
         log(f"wrote {Path(path).resolve()}")
@@ -437,7 +442,8 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         from .learn.prior import load_prior
         from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSIONS
 
-        prior = load_prior(settings.prior or shipped_prior(settings.task, species.name))
+        scene_name = None if settings.scene is None else _scene(settings).name
+        prior = load_prior(settings.prior or shipped_prior(settings.task, species.name, scene_name))
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
     shot_cage(settings, species)  # configs validate when made: these raise on bad input
     SimConfig(num_agents=settings.fish, seed=settings.seed)

@@ -27,18 +27,20 @@ def slices(tmp_path_factory, request):
 QUICK = ["--seconds", "20", "--schools", "2", "--bootstrap", "20", "--quiet", "--no-latents"]
 
 
-def compare(tmp_path, refs, controllers="random,zeros,cbil", name="table.json"):
+def compare(tmp_path, refs, controllers="random,zeros,cbil", name="table.json", extra=()):
     out = tmp_path / name
     r = run_cbil("compare", "--scene", "zebrafish_ring", "--reference", *refs, "--controllers", controllers,
-                 "--json", out, *QUICK)
+                 "--json", out, *QUICK, *extra)
     assert r.returncode == 0, r.stderr
     return json.loads(out.read_text()), r.stdout
 
 
 def test_table_copies_and_duplicates(slices, tmp_path):
-    table, text = compare(tmp_path, slices)
+    table, text = compare(tmp_path, slices, extra=["--rule", 'random={"persistence_s": 0.1}'])
     rows = {row["controller"]: row for row in table["rows"]}
-    assert set(rows) == {"random", "zeros", "cbil", "real (leave-one-out)"}
+    assert set(rows) == {"random", "random(persistence_s=0.1)", "zeros", "cbil", "real (leave-one-out)"}
+    # the variant is another controller: a random walk that changes its mind 15 times as often turns more
+    assert rows["random(persistence_s=0.1)"]["turning_rate"] != rows["random"]["turning_rate"]
     # the shipped ring prior swims closer to the fish than a school that does nothing
     assert rows["cbil"]["mean"][0] < rows["zeros"]["mean"][0]
     assert "| random |" in text and "reversals / min" in text
@@ -50,7 +52,8 @@ def test_table_copies_and_duplicates(slices, tmp_path):
     # a file copied to a new name, and a file given twice, change nothing
     copy = tmp_path / "renamed.txt"
     shutil.copy(slices[0], copy)
-    again, _ = compare(tmp_path, [copy, slices[1], slices[1]], name="again.json")
+    again, _ = compare(tmp_path, [copy, slices[1], slices[1]], name="again.json",
+                       extra=["--rule", 'random={"persistence_s": 0.1}'])
     assert again["rows"] == table["rows"]
 
 
@@ -74,6 +77,8 @@ def test_latent_columns_under_the_shipped_mvae(slices, tmp_path):
     ("controller", "unknown controller"),
     ("scene", "unknown scene"),
     ("prior twice", "given twice"),
+    ("rule", "--rule"),
+    ("rule field", "unknown"),
 ])
 def test_bad_inputs_exit_2_with_one_line_and_write_nothing(slices, tmp_path, case, match):
     ref = slices[0]
@@ -98,6 +103,13 @@ def test_bad_inputs_exit_2_with_one_line_and_write_nothing(slices, tmp_path, cas
         ref.write_text("\n".join(shifted) + "\n")
     elif case == "controller":
         controllers = "random,sharks"
+    elif case in ("rule", "rule field"):
+        bad = "random={persistence_s: 3}" if case == "rule" else 'boids={"shoal": 3}'
+        out = tmp_path / "out.json"
+        r = run_cbil("compare", "--scene", scene, "--reference", ref, "--rule", bad, "--json", out, *QUICK)
+        assert r.returncode == 2 and match in r.stderr and r.stderr.count("\n") == 1, r.stderr
+        assert not out.exists()
+        return
     elif case == "prior twice":
         from cbil_taichi.shot import shipped_prior
 
@@ -113,3 +125,22 @@ def test_bad_inputs_exit_2_with_one_line_and_write_nothing(slices, tmp_path, cas
                  *QUICK)
     assert r.returncode == 2 and match in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not out.exists()
+
+
+def test_split_picks_the_held_out_block_of_one_recording(shared_data, tmp_path):
+    """The open tank is one recording: --split test compares against its last block only (frames 12000-14999
+    at 30 fps: at most 1.7 minutes), --split validation against another block of the same length."""
+    ref = shared_data / "tracktor_zebrafish5" / "trajectories.txt"
+    tables = {}
+    for split in ("test", "validation"):
+        out = tmp_path / f"{split}.json"
+        r = run_cbil("compare", "--scene", "zebrafish_open_tank", "--reference", ref, "--split", split,
+                     "--controllers", "zeros", "--json", out, *QUICK)
+        assert r.returncode == 0, r.stderr
+        tables[split] = (r.stdout, json.loads(out.read_text()))
+    import re
+
+    for split, (text, _) in tables.items():
+        minutes = float(re.search(r"file\(s\), ([0-9.]+) min", text).group(1))
+        assert 0.5 < minutes <= 1.7, (split, minutes)   # pieces of 10 s or more between the tracker's gaps
+    assert tables["test"][1]["rows"] != tables["validation"][1]["rows"]

@@ -77,6 +77,22 @@ def test_zebrafish_tank_controllers_stay_in_the_tank(tmp_path, controller):
     assert np.all(np.abs(p[..., 0]) < 0.30) and np.all(np.abs(p[..., 2]) < 0.30)   # the 0.58 m tank
 
 
+@pytest.mark.parametrize("controller", ["learned", "boids"])
+def test_zebrafish_ring_runs_the_ring_prior_in_the_corridor(tmp_path, controller):
+    """The ring example runs its scene's own prior (not the tank's) with 6 fish between the corridor's walls;
+    how close that prior swims to real fish, against a do-nothing school: tests/test_compare.py."""
+    from cbil_taichi.shot import shipped_prior
+    from test_tuna_circle_example import fish_tracks
+
+    assert shipped_prior("none", "zebrafish", "zebrafish_ring").name == "zebrafish_ring.npz"
+    assert shipped_prior("none", "zebrafish", "zebrafish_tank").name == "zebrafish_none.npz"
+    out = tmp_path / "ring.usda"
+    proc = run("zebrafish_ring.py", out, "--controller", controller, "--seconds", "1")
+    assert "6 zebrafish free swimming" in proc.stdout and f"{controller} controller" in proc.stdout
+    r = np.hypot(*fish_tracks(Usd.Stage.Open(str(out)))[..., [0, 2]].transpose(2, 0, 1))
+    assert r.min() > 0.19 and r.max() < 0.29     # the corridor of the scene: radii 0.19-0.29 m
+
+
 def per_fish_variation(stage) -> dict[str, np.ndarray]:
     """Each fish's uniform scale (its body length), display colour and tail-joint rotation at frame 0."""
     roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]

@@ -189,3 +189,43 @@ def test_style_reward_encodes_once_per_clip_and_scores_only_within_an_episode():
     assert 0.0 < m["style_reward"] < 1.0
     held = r.numpy().reshape(3, 2)
     assert np.all(held[:, 0] == held[:, 1])   # one reward per environment, shared by its fish
+
+
+class FakePositions:
+    """school.pos of a FakeEnv: every fish moves +x by its env's index + 1 (metres a step)."""
+
+    def __init__(self, envs, fish):
+        self.envs, self.fish, self.t = envs, fish, 0
+
+    def to_numpy(self):
+        self.t += 1
+        p = np.zeros((self.envs, self.fish, 3), np.float32)
+        p[:, :, 0] = self.t * (np.arange(self.envs)[:, None] + 1.0)
+        return p.reshape(-1, 3)
+
+
+def test_style_reward_with_motion_scores_latents_and_motion_clusters_the_latents():
+    from cbil_taichi.learn.clustering import ImplicitStateClusters
+
+    seen = []
+
+    def motion(positions):            # [B, T, N, 3] -> one feature: the mean step of the clip
+        seen.append(positions.shape)
+        return np.diff(positions[..., 0], axis=1).mean(axis=(1, 2))[:, None].astype(np.float32)
+
+    rng = np.random.default_rng(0)
+    ref = rng.normal(size=(60, 6)).astype(np.float32)                   # z_prev, z (2 + 2), m_prev, m
+    clusters = ImplicitStateClusters.fit(ref[:, :4], k=2)
+    learner = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=1, batch_size=8))
+    style = StyleReward(FakeMVAE(), learner, FakeRenderer(), num_envs=2, agents_per_env=3, frames=5,
+                        clusters=clusters, motion=motion)
+    env = FakeEnv(2)
+    env.school.pos = FakePositions(2, 3)
+    for _ in range(10):
+        style(env)
+        env.env_steps += 1
+    assert seen == [(2, 5, 3, 3), (2, 5, 3, 3)]
+    trans = style.pending[0]
+    assert trans.shape == (2, 6)
+    np.testing.assert_allclose(trans[:, 4:], [[1.0, 1.0], [2.0, 2.0]])   # each env's own speed, both clips
+    np.testing.assert_array_equal(style.weight_of(trans), style.weights[clusters.assign(trans[:, :4])])

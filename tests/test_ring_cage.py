@@ -43,6 +43,24 @@ def test_spawned_fish_are_in_the_corridor():
     assert r.min() > RING.inner_radius and r.max() < RING.radius
 
 
+def test_respawned_fish_land_clear_of_both_walls():
+    # a respawn clamped onto one radius sat inside the inner wall's margin and collided on its next step
+    school = ring_school(n=6, mode="training")
+    rng = np.random.default_rng(1)
+    margin = WALL_MARGIN_BL * ZEBRAFISH.body_length * (1 + ZEBRAFISH.body_length_jitter)
+    found = []
+    for _ in range(40):
+        school.respawn(np.arange(6), rng)
+        found.append(radii(school))
+    r = np.concatenate(found)
+    assert r.min() > RING.inner_radius + margin and r.max() < RING.radius - margin
+    # spread over the corridor's width, not bunched on one radius
+    assert r.max() - r.min() > 0.3 * (RING.radius - RING.inner_radius - 2 * margin)
+    school.refresh_neighbours()
+    school.step(np.zeros((6, 3), np.float32))
+    assert school.collided.to_numpy().sum() == 0
+
+
 def test_no_fish_crosses_either_wall_whatever_it_does():
     school = ring_school(n=6)
     rng = np.random.default_rng(3)
@@ -69,6 +87,26 @@ def test_training_mode_flags_a_fish_at_the_inner_wall():
                      pitch=np.zeros(2), speeds=np.full(2, 0.05))
     school.step(np.zeros((2, 3), np.float32))
     assert school.collided.to_numpy().tolist() == [1, 0]
+
+
+def test_a_glancing_touch_glides_along_the_wall_and_a_head_on_one_collides():
+    import dataclasses
+
+    cage = dataclasses.replace(RING, glancing_deg=30.0)
+    school = School(ZEBRAFISH, cage, SimConfig(num_agents=3, mode="training", seed=0))
+    school.reset(0)
+    y = -0.025
+    # three fish at the outer wall (x = 0.3 m): heading along it, 20 degrees into it, 60 degrees into it
+    into = np.radians([0.0, 20.0, 60.0])
+    yaw = np.pi / 2 - into              # yaw 0 points +x (into the outer wall at x = 0.3), pi/2 along it
+    school.set_state(np.array([[0.2995, y, z] for z in (-0.1, 0.0, 0.1)]), yaw=yaw, pitch=np.zeros(3),
+                     speeds=np.full(3, 0.1))
+    school.step(np.zeros((3, 3), np.float32))
+    assert school.collided.to_numpy().tolist() == [0, 0, 1]
+    r = radii(school)[:2]
+    assert np.all(r <= cage.radius - WALL_MARGIN_BL * ZEBRAFISH.body_length * (1 - ZEBRAFISH.body_length_jitter))
+    with pytest.raises(UserError, match="glancing_deg"):
+        CageConfig(shape="ring", width=0.6, inner_width=0.4, depth=0.05, glancing_deg=95.0)
 
 
 def test_observation_sees_the_inner_wall():

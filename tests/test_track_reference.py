@@ -74,6 +74,10 @@ def test_latent_cache_hits_and_misses(tmp_path, monkeypatch):
     again, hit = piece_transitions(piece, s, mvae, "mvae-1")
     assert hit and np.array_equal(again, first)
     assert not piece_transitions(piece, s, mvae, "mvae-2")[1]          # another MVAE
+    import dataclasses
+
+    gliding = dataclasses.replace(s, cage=dataclasses.replace(s.cage, glancing_deg=30.0))
+    assert piece_transitions(piece, gliding, mvae, "mvae-1")[1]        # a training rule draws no other frame
     b = write_tracks(tmp_path / "b.txt", frames=120, seed=5)           # another file
     other = load_track_reference([b], scene(train=["b.txt"], symmetry="mirror"))[0]
     assert not piece_transitions(other, s, mvae, "mvae-1")[1]

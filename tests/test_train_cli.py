@@ -90,6 +90,7 @@ def test_evaluate_runs_the_prior_and_the_rule_controllers(tiny_run, capsys):
     (["--task", "circling", "--residual-on", "rules", "--residual-params", "{5}"], "not valid JSON"),
     (["--task", "circling", "--residual-on", "kalman"], "--residual-on"),
     (["--task", "circling", "--episode-seconds", "-6"], "--episode-seconds"),
+    (["--task", "none", "--style-input", "latents+motion"], "applies to --method cbil|amp"),
 ])
 def test_train_bad_input(tmp_path, capsys, args, needle):
     assert main(["train", "--out", str(tmp_path / "r"), *args]) == 2

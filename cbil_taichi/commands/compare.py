@@ -20,8 +20,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--controllers", default="boids,circling,rules,random",
                         help="comma-separated: boids, circling, rules, random, zeros, and cbil / amp / task "
                              "(the scene's shipped priors)")
+    parser.add_argument("--rule", action="append", default=[], metavar="NAME=JSON",
+                        help="also a rule controller with other parameters, as a row of its own, e.g. "
+                             "'random={\"persistence_s\": 3}' (lengths in metres for 1 m tuna, scaled to the "
+                             "species as the built-in rows are); repeatable")
     parser.add_argument("--prior", action="append", default=[], metavar="P.npz",
                         help="a motion prior to compare as well (repeatable)")
+    parser.add_argument("--split", default=None, choices=("train", "validation", "test"),
+                        help="only the blocks of the references that the scene puts in this split (a file the "
+                             "scene does not name is used whole), e.g. the open tank's held-out block")
     parser.add_argument("--fish", type=positive_int, default=None, help="fish per school (default: the scene's)")
     parser.add_argument("--seconds", type=float, default=60.0, help="seconds filmed per school (after 5 s)")
     parser.add_argument("--schools", type=positive_int, default=4, help="schools per controller")
@@ -48,11 +55,38 @@ def _controller_names(text: str) -> list[str]:
     return names
 
 
+def _rule_variants(texts: list[str]) -> dict[str, tuple[str, dict]]:
+    """Rows of --rule NAME=JSON: row name -> (rule controller, parameter overrides), checked before any work."""
+    from ..controllers.registry import rule_params
+    from ..report.compare import CONTROLLERS
+
+    variants = {}
+    for text in texts:
+        name, sep, params = text.partition("=")
+        name = name.strip()
+        if not sep or name not in CONTROLLERS or name == "zeros":
+            raise UserError(f"--rule {text}: give NAME=JSON with NAME one of boids, circling, rules, random, "
+                            "e.g. 'random={\"persistence_s\": 3}'")
+        try:
+            overrides = json.loads(params)
+        except json.JSONDecodeError as exc:
+            raise UserError(f"--rule {text}: the parameters are not valid JSON ({exc.msg})") from None
+        if not isinstance(overrides, dict):
+            raise UserError(f"--rule {text}: the parameters must be a JSON object")
+        rule_params("random_walk" if name == "random" else name, overrides)
+        row = f"{name}(" + ", ".join(f"{k}={v}" for k, v in sorted(overrides.items())) + ")"
+        if row in variants:
+            raise UserError(f"--rule {text} is given twice; give each variant once")
+        variants[row] = (name, overrides)
+    return variants
+
+
 def run(args) -> int:
     if not (args.seconds > 0 and math.isfinite(args.seconds)):
         raise UserError(f"--seconds {args.seconds} must be a positive number of seconds")
     names = _controller_names(args.controllers)
-    if not names and not args.prior:
+    variants = _rule_variants(args.rule)
+    if not names and not args.prior and not variants:
         raise UserError("nothing to compare: give --controllers or --prior")
     out = None
     if args.json:
@@ -87,9 +121,10 @@ def run(args) -> int:
             raise UserError(f"prior {prior.path.name} is for {prior.metadata['species']}, scene '{scene.name}' "
                             f"films {species.name}; pass a prior trained in this scene")
     fps = float(scene.fps) if scene.fps else None
-    # pieces shorter than 10 s say little about direction changes and are left out
-    min_frames = int(math.ceil(10.0 * (fps or 30.0)))
-    pieces = load_track_reference(args.reference, scene, splits=None, min_frames=min_frames)
+    # in a ring, pieces shorter than 10 s say little about direction changes and are left out; elsewhere 1 s
+    min_frames = int(math.ceil((10.0 if scene.cage.shape == "ring" else 1.0) * (fps or 30.0)))
+    pieces = load_track_reference(args.reference, scene, splits=None if args.split is None else (args.split,),
+                                  min_frames=min_frames)
 
     from ..runtime import init_taichi
 
@@ -110,11 +145,11 @@ def run(args) -> int:
             mvaes.append(model)
             mvae_names.append(Path(resolved).stem)
     real, folds = real_samples(pieces, scene)
-    rows_to_run = [n for n in names if n not in PRIOR_METHODS] + list(priors)
+    rows_to_run = [n for n in names if n not in PRIOR_METHODS] + list(variants) + list(priors)
     bar = progress_bar(len(rows_to_run) + 2, enabled=not args.quiet and sys.stderr.isatty(), unit="row")
     rows, latents = film_controllers(scene, rows_to_run, priors, fish=args.fish or scene.fish, seconds=args.seconds,
                                      schools=args.schools, seed=args.seed, fps=pieces[0].tracks.fps, bar=bar,
-                                     mvaes=mvaes)
+                                     mvaes=mvaes, variants=variants)
     table = compare_rows(rows, real, folds, seed=args.seed, bootstrap=args.bootstrap)
     bar.update(1)
     if mvaes:

@@ -26,6 +26,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--mvae", default=None, help="with --method cbil|amp: the frozen MVAE (default: the shipped one)")
     parser.add_argument("--disc-params", default=None, metavar="JSON",
                         help="with --method cbil|amp: discriminator settings, e.g. '{\"w_gp\": 5, \"learning_rate\": 1e-4}'")
+    parser.add_argument("--style-input", default="latents", choices=("latents", "latents+motion"),
+                        help="with --method cbil|amp: what the discriminator sees of a clip: its MVAE latent (the "
+                             "paper), or also six group motion features (speed, turning, walls, neighbours; "
+                             "track references only)")
     parser.add_argument("--style-weight", type=non_negative_float, default=0.4,
                         help="with --method cbil|amp: W_S of the training reward (default 0.4, the paper's)")
     parser.add_argument("--species", default=None, help="built-in species name or a species .toml (default tuna, "
@@ -153,7 +157,8 @@ def run(args) -> int:
                     episode_seconds=args.episode_seconds, residual_on=residual_on,
                     residual_params=residual_params, method=args.method, references=tuple(references),
                     reference_sha256=tuple(_sha(r) for r in references),
-                    scene=args.scene, mvae=args.mvae, disc=disc, style_weight=args.style_weight)
+                    scene=args.scene, mvae=args.mvae, disc=disc, style_weight=args.style_weight,
+                    style_input=args.style_input)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, cage, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
@@ -234,7 +239,8 @@ def _imitation_arguments(args):
     """Check --method / --reference / --scene / --mvae / --disc-params before any work; returns the
     scene (or None), the reference paths and the discriminator overrides."""
     imitation_flags = [f for f, v in (("--reference", args.reference), ("--mvae", args.mvae),
-                                      ("--disc-params", args.disc_params)) if v]
+                                      ("--disc-params", args.disc_params),
+                                      ("--style-input", args.style_input != "latents")) if v]
     if args.method == "task":
         if imitation_flags:
             raise UserError(f"{imitation_flags[0]} applies to --method cbil|amp; add --method cbil or drop it")

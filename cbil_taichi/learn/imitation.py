@@ -32,6 +32,9 @@ from .discriminator import DiscriminatorConfig, DiscriminatorLearner
 from .style import StyleReward
 
 METHODS = ("task", "cbil", "amp")
+STYLE_INPUTS = ("latents", "latents+motion")
+"""What D sees of a clip: its MVAE latent (the paper), or the latent and six group motion features
+(learn/motion_features.py: the latents carry no speed)."""
 
 
 def default_mvae_path() -> Path:
@@ -93,11 +96,13 @@ def reference_transitions(path: str | Path, scene, mvae, split: int | None = Non
     return trans, info
 
 
-def split_track_transitions(paths, scene, mvae, mvae_sha256: str) -> tuple[np.ndarray, list[dict]]:
+def split_track_transitions(paths, scene, mvae, mvae_sha256: str, motion: bool = False) -> tuple[np.ndarray, list[dict]]:
     """Transitions of the training blocks of track files in a scene that names its splits (every piece drawn at
-    30 fps, a start every 10 frames, latents cached: learn/track_transitions.py), and one JSON entry a file."""
+    30 fps, a start every 10 frames, latents cached: learn/track_transitions.py), and one JSON entry a file;
+    ``motion``: each row followed by the motion features of its two clips."""
     from ..video.track_reference import load_track_reference
-    from .track_transitions import DEFAULT_STRIDE, piece_transitions
+    from .motion_features import PAIR_WIDTH
+    from .track_transitions import DEFAULT_STRIDE, piece_motion, piece_transitions
 
     t = int(mvae.config.clip_shape[0])
     fps = float(scene.fps) if scene.fps else 30.0
@@ -105,6 +110,10 @@ def split_track_transitions(paths, scene, mvae, mvae_sha256: str) -> tuple[np.nd
     parts, infos = [], {}
     for piece in pieces:
         trans, cached = piece_transitions(piece, scene, mvae, mvae_sha256, DEFAULT_STRIDE)
+        if motion:
+            m = piece_motion(piece, scene, t, DEFAULT_STRIDE)
+            trans = np.concatenate([trans, np.tile(m, (len(trans) // max(len(m), 1), 1))], axis=1) if len(m) \
+                else np.zeros((0, trans.shape[1] + PAIR_WIDTH), np.float32)
         parts.append(trans)
         info = infos.setdefault(piece.sha256, {"path": piece.file, "sha256": piece.sha256, "kind": "tracks",
                                                "fps": piece.tracks.fps, "split": piece.split, "pieces": [],
@@ -112,7 +121,8 @@ def split_track_transitions(paths, scene, mvae, mvae_sha256: str) -> tuple[np.nd
                                                "cached_pieces": 0})
         info["pieces"].append([piece.tracks.start_frame, piece.tracks.start_frame + piece.tracks.num_frames])
         info["cached_pieces"] += int(cached)
-    trans = np.concatenate(parts) if parts else np.zeros((0, 2 * mvae.config.latent_dim), np.float32)
+    width = 2 * mvae.config.latent_dim + (PAIR_WIDTH if motion else 0)
+    trans = np.concatenate(parts) if parts else np.zeros((0, width), np.float32)
     return trans, list(infos.values())
 
 
@@ -128,11 +138,15 @@ class Imitation:
     references: list
     mvae_path: str
     mvae_sha256: str
+    style_input: str = "latents"
 
     def summary(self) -> dict:
         """JSON metadata for run.json's sidecar and the exported prior."""
+        from .motion_features import MOTION_FEATURES
+
         out = {"method": self.method, "references": self.references, "reference_transitions": len(self.reference),
-               "mvae": {"path": self.mvae_path, "sha256": self.mvae_sha256},
+               "mvae": {"path": self.mvae_path, "sha256": self.mvae_sha256}, "style_input": self.style_input,
+               **({"motion_features": list(MOTION_FEATURES)} if self.style_input == "latents+motion" else {}),
                "discriminator": dataclasses.asdict(self.learner.cfg)}
         if self.clusters is not None:
             out["clusters"] = {**self.clusters.summary(),
@@ -149,8 +163,9 @@ class Imitation:
 
 def build_imitation(method: str, references: list[str], scene, num_envs: int, agents_per_env: int,
                     mvae_path: str | None = None, disc: dict | None = None, seed: int = 0,
-                    saved: dict | None = None) -> Imitation:
-    """Encode the references' training blocks, cluster them (cbil), and make D and the style reward.
+                    saved: dict | None = None, style_input: str = "latents") -> Imitation:
+    """Encode the references' training blocks, cluster them (cbil), and make D and the style reward
+    (``style_input``: one of STYLE_INPUTS).
 
     ``saved`` (arrays of :meth:`Imitation.arrays`) reuses a run's stored reference and clusters on
     --resume instead of recomputing them."""
@@ -163,16 +178,22 @@ def build_imitation(method: str, references: list[str], scene, num_envs: int, ag
 
     from ..video.reference import TRACK_SUFFIXES
 
+    if style_input not in STYLE_INPUTS:
+        raise UserError(f"--style-input {style_input}: choose one of {', '.join(STYLE_INPUTS)}")
+    motion = style_input == "latents+motion"
     mvae, path = load_frozen_mvae(mvae_path)
     infos, parts = [], []
     split_tracks = [r for r in references if scene.train and Path(r).suffix.lower() in TRACK_SUFFIXES]
+    if motion and len(split_tracks) < len(references):
+        raise UserError("--style-input latents+motion needs track references in a scene that names its splits "
+                        f"(zebrafish_ring, zebrafish_open_tank), not {scene.name}'s; use --style-input latents")
     for ref in references:
         if ref not in split_tracks:
             trans, info = reference_transitions(ref, scene, mvae, split=TRAIN)
             parts.append(trans)
             infos.append(info)
     if split_tracks:
-        trans, track_infos = split_track_transitions(split_tracks, scene, mvae, file_sha256(path))
+        trans, track_infos = split_track_transitions(split_tracks, scene, mvae, file_sha256(path), motion)
         parts.append(trans)
         infos += track_infos
     if saved is not None:
@@ -187,14 +208,23 @@ def build_imitation(method: str, references: list[str], scene, num_envs: int, ag
             clusters = ImplicitStateClusters.from_arrays({k[len("clusters."):]: v for k, v in saved.items()
                                                           if k.startswith("clusters.")})
         else:
-            clusters = ImplicitStateClusters.fit(reference, seed=seed)
+            clusters = ImplicitStateClusters.fit(reference[:, :2 * mvae.config.latent_dim], seed=seed)
     try:
         cfg = DiscriminatorConfig(**(disc or {}))
     except (TypeError, ValueError) as exc:
         raise UserError(f"--disc-params: {exc}") from None
     learner = DiscriminatorLearner(reference, cfg, seed=seed)
     renderer = make_scene_renderer(scene, num_envs, agents_per_env)
+    motion_of = None
+    if motion:
+        from ..video.windows import TARGET_FPS
+        from .motion_features import clip_motion_features
+
+        bl, cage = float(scene.species_config.body_length), scene.cage
+
+        def motion_of(positions):
+            return clip_motion_features(positions, TARGET_FPS, bl, cage)
     style = StyleReward(mvae, learner, renderer, num_envs, agents_per_env, clusters=clusters,
-                        frames=mvae.config.clip_shape[0])
+                        frames=mvae.config.clip_shape[0], motion=motion_of)
     shown = "cbil_taichi/priors/mvae.npz (shipped)" if path.resolve() == default_mvae_path().resolve() else str(path)
-    return Imitation(method, reference, clusters, learner, style, infos, shown, file_sha256(path))
+    return Imitation(method, reference, clusters, learner, style, infos, shown, file_sha256(path), style_input)

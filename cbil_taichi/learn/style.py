@@ -13,6 +13,10 @@ Per simulation step, :class:`StyleReward` (the ``SchoolEnv(style_reward=...)`` s
    environment; the authors' code also scores every 10 frames). Until an environment has its
    first transition after a reset it gets the mean of the others.
 
+With ``motion`` (``cbil train --style-input latents+motion``, learn/motion_features.py) every environment's
+fish positions are kept beside its frames and a transition is (z_prev, z, m_prev, m): D also sees six group
+motion features of each clip; the clusters still group the latent part only.
+
 The reward (paper, eq. r_style): r^S = -log(1 - w_i D(z, z')), with D in (0, 1) and the weight
 w_i of the group i the transition falls in. Two departures, both because the printed form cannot
 do what the text says:
@@ -45,11 +49,12 @@ class StyleReward:
     """Renders, encodes and scores every environment of a SchoolEnv (see the module docstring).
 
     ``renderer.render_school(school) -> bool [E, H, W]``; ``mvae.encode(clips float32 [B, T, H, W])
-    -> z [B, latent]``; ``clusters`` weights each transition (``None``: one group, the AMP baseline).
+    -> z [B, latent]``; ``clusters`` weights each transition (``None``: one group, the AMP baseline);
+    ``motion(positions [B, T, N, 3]) -> [B, F]`` adds each clip's motion features to its transitions.
     """
 
     def __init__(self, mvae, learner: DiscriminatorLearner, renderer, num_envs: int, agents_per_env: int,
-                 clusters: ImplicitStateClusters | None = None, frames: int = 10):
+                 clusters: ImplicitStateClusters | None = None, frames: int = 10, motion=None):
         self.mvae, self.learner, self.renderer = mvae, learner, renderer
         self.clusters = clusters
         self.num_envs, self.agents_per_env, self.frames = int(num_envs), int(agents_per_env), int(frames)
@@ -63,6 +68,10 @@ class StyleReward:
         self.scores: list[np.ndarray] = []
         self.fill = 0.0   # the reward of an environment still waiting for its first transition
         self.weights = (np.ones(1) if clusters is None else clusters.reward_weights)
+        self.motion = motion
+        self.positions = None
+        self.prev_m = None
+        self.latent_columns = None   # 2 * latent once the first clip is encoded: the part the clusters group
 
     def reset(self) -> None:
         """Every environment starts afresh (called by SchoolEnv.reset)."""
@@ -74,7 +83,7 @@ class StyleReward:
         """The reward weight w_i of each transition's nearest reference group."""
         if self.clusters is None:
             return np.ones(len(transitions))
-        return self.weights[self.clusters.assign(transitions)]
+        return self.weights[self.clusters.assign(transitions[:, :self.latent_columns])]
 
     def score(self, transitions: np.ndarray) -> np.ndarray:
         """Scaled style reward in (0, 1) of transitions [B, 2 * latent]."""
@@ -93,6 +102,11 @@ class StyleReward:
             self.held[fresh] = self.fill
         slot = self.t % self.frames
         self.buffer[:, slot] = frame
+        if self.motion is not None:
+            pos = env.school.pos.to_numpy().reshape(self.num_envs, self.agents_per_env, 3)
+            if self.positions is None:
+                self.positions = np.zeros((self.num_envs, self.frames) + pos.shape[1:], np.float32)
+            self.positions[:, slot] = pos
         self.valid_frames += 1
         self.t += 1
         if slot == self.frames - 1:
@@ -106,10 +120,19 @@ class StyleReward:
         z = self.mvae.encode(self.buffer[done].astype(np.float32))
         if self.prev_z is None:
             self.prev_z = np.zeros((self.num_envs, z.shape[1]), np.float32)
+            self.latent_columns = 2 * z.shape[1]
         envs = np.nonzero(done)[0]
+        m = None
+        if self.motion is not None:
+            m = self.motion(self.positions[done])
+            if self.prev_m is None:
+                self.prev_m = np.zeros((self.num_envs, m.shape[1]), np.float32)
         pair = self.prev_ok[envs]
         if pair.any():
-            trans = np.concatenate([self.prev_z[envs[pair]], z[pair]], axis=1).astype(np.float32)
+            parts = [self.prev_z[envs[pair]], z[pair]]
+            if m is not None:
+                parts += [self.prev_m[envs[pair]], m[pair]]
+            trans = np.concatenate(parts, axis=1).astype(np.float32)
             r = self.score(trans)
             self.held[envs[pair]] = r
             self.pending.append(trans)
@@ -118,6 +141,8 @@ class StyleReward:
             waiting = np.setdiff1d(np.arange(self.num_envs), envs[pair])
             self.held[waiting] = self.fill
         self.prev_z[envs] = z
+        if m is not None:
+            self.prev_m[envs] = m
         self.prev_ok[:] = False
         self.prev_ok[envs] = True
 

@@ -10,7 +10,8 @@ at a time, and only the latents are kept.
 The cache: ``$CBIL_CACHE_DIR/latents`` (default ``~/.cache/cbil-taichi/latents``), one file pair per piece in
 the project's weights format, named by the SHA-256 of (file SHA-256, the piece's frames, the scene, the MVAE's
 SHA-256, fps, stride, clip length): a changed file, scene or MVAE misses it, so a second training on the same
-references starts in seconds.
+references starts in seconds. Motion features (``--style-input latents+motion``) are not cached: they take a
+second a trial.
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ def cache_dir() -> Path:
 def cache_key(piece, scene, mvae_sha256: str, stride: int, clip_frames: int) -> str:
     """The cache name of a piece's transitions (see the module notes)."""
     scene_fields = {k: v for k, v in dataclasses.asdict(scene).items() if k != "description"}
+    # the training collision rule changes no drawn frame
+    scene_fields["cage"] = {k: v for k, v in scene_fields["cage"].items() if k != "glancing_deg"}
     text = json.dumps({"file": piece.sha256, "start": piece.tracks.start_frame, "frames": piece.tracks.num_frames,
                        "source_fps": piece.tracks.fps, "scene": scene_fields, "mvae": mvae_sha256,
                        "fps": TARGET_FPS, "stride": int(stride), "T": int(clip_frames)},
@@ -90,3 +93,21 @@ def piece_transitions(piece, scene, mvae, mvae_sha256: str, stride: int = DEFAUL
                        "frames": piece.tracks.num_frames, "scene": scene.name, "mvae_sha256": mvae_sha256,
                        "stride": int(stride), "T": t}, format=CACHE_FORMAT, version=CACHE_VERSION)
     return trans, False
+
+
+def piece_motion(piece, scene, clip_frames: int, stride: int = DEFAULT_STRIDE) -> np.ndarray:
+    """Motion parts [P, PAIR_WIDTH] of one piece's transitions, for one copy (the features are the same under every
+    symmetry of the tank): rows in the order of :func:`encode_piece`'s first copy."""
+    from .motion_features import PAIR_WIDTH, clip_motion_features, motion_pair_features
+
+    t = int(clip_frames)
+    tracks = piece.tracks.resample(TARGET_FPS)
+    starts = np.arange(0, tracks.num_frames - 2 * t + 1, int(stride))
+    if len(starts) == 0:
+        return np.zeros((0, PAIR_WIDTH), np.float32)
+    world = scene.px_to_world(tracks.positions + 0.5)
+    clip_starts = np.unique(np.concatenate([starts, starts + t]))
+    windows = world[clip_starts[:, None] + np.arange(t)[None, :]]
+    features = clip_motion_features(windows, TARGET_FPS, float(scene.species_config.body_length), scene.cage)
+    first, second = np.searchsorted(clip_starts, starts), np.searchsorted(clip_starts, starts + t)
+    return motion_pair_features(features, first, second)

@@ -99,6 +99,8 @@ class RunConfig:
     """DiscriminatorConfig overrides (e.g. w_gp)."""
     style_weight: float = 0.4
     """W_S of the training reward (the paper's 0.4)."""
+    style_input: str = "latents"
+    """What D sees of a clip: 'latents' (the paper) or 'latents+motion' (learn/motion_features.py)."""
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
@@ -129,7 +131,8 @@ class Trainer:
                 with np.load(ref_path, allow_pickle=False) as data:
                     saved = {k: data[k] for k in data.files}
             self.imitation = build_imitation(run.method, list(run.references), load_scene(run.scene), run.envs,
-                                             run.fish, run.mvae, run.disc, run.seed, saved=saved)
+                                             run.fish, run.mvae, run.disc, run.seed, saved=saved,
+                                             style_input=run.style_input)
         self.env = SchoolEnv(species, cage, self.task, num_envs=run.envs, agents_per_env=run.fish,
                              episode_seconds=run.episode_seconds, seed=run.seed,
                              heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight,

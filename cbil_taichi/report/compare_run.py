@@ -44,8 +44,9 @@ def real_samples(pieces, scene) -> tuple[Samples, list[tuple[Samples, Samples]]]
     return samples(every), folds
 
 
-def make_controller(name: str, scene, prior=None, seed: int = 0):
-    """A controller of `cbil compare` by name (rule lengths scaled from 1 m tuna to the scene's species)."""
+def make_controller(name: str, scene, prior=None, seed: int = 0, overrides: dict | None = None):
+    """A controller of `cbil compare` by name (rule lengths scaled from 1 m tuna to the scene's species), with
+    ``overrides`` of its rule parameters."""
     from ..controllers.base import ZeroController
     from ..controllers.registry import WithTaskState, rule_controller
     from ..controllers.learned import LearnedController
@@ -57,10 +58,10 @@ def make_controller(name: str, scene, prior=None, seed: int = 0):
     if name == "zeros":
         return ZeroController()
     if name == "random":
-        return rule_controller("random_walk", length_scale=scale, seed=seed)
+        return rule_controller("random_walk", overrides=overrides, length_scale=scale, seed=seed)
     if name == "rules":
-        return WithTaskState(task, "rules", length_scale=scale, seed=seed)
-    return rule_controller(name, length_scale=scale)
+        return WithTaskState(task, "rules", overrides=overrides, length_scale=scale, seed=seed)
+    return rule_controller(name, overrides=overrides, length_scale=scale)
 
 
 def real_latents(pieces, scene, mvaes) -> list:
@@ -96,10 +97,10 @@ def _clips(frames: np.ndarray, t: int) -> np.ndarray:
 
 
 def film_controllers(scene, names, priors, fish: int, seconds: float, schools: int, seed: int, fps: float,
-                     bar=None, mvaes=()) -> tuple[dict[str, Samples], list[dict]]:
+                     bar=None, mvaes=(), variants=None) -> tuple[dict[str, Samples], list[dict]]:
     """Samples of each controller's ``schools`` schools (one School, reset to the same layouts for every
     controller), recorded at ``fps``; with ``mvaes``, also per MVAE the latents of the schools filmed in the
-    scene's framing (name -> Latents)."""
+    scene's framing (name -> Latents). ``variants``: row name -> (rule controller, parameter overrides)."""
     from ..sim.school import School
     from ..video.reference import make_scene_renderer
     from ..video.tracks import Tracks
@@ -114,7 +115,8 @@ def film_controllers(scene, names, priors, fish: int, seconds: float, schools: i
     renderer = make_scene_renderer(scene, schools, fish) if mvaes else None
     t = int(mvaes[0].config.clip_shape[0]) if mvaes else 1
     for name in names:
-        ctrl = make_controller(name, scene, priors.get(name), seed)
+        base, overrides = (variants or {}).get(name, (name, None))
+        ctrl = make_controller(base, scene, priors.get(name), seed, overrides)
         school.reset(seed)
         ctrl.bind(school)
         pos, clips = film_school(school, ctrl, renderer, SETTLE_S, seconds, t)

@@ -73,6 +73,7 @@ class School:
         """``neighbour_radius`` overrides the species' perception radius (a task may look further)."""
         self.species = species
         self.cage_config = cage
+        self.glancing_sin = float(math.sin(math.radians(cage.glancing_deg)))
         self.sim = sim
         if species.kind == "fish" and not cage.surface:
             raise UserError(f"cage: surface = false (open sky) is for birds; {species.name} is a fish, "
@@ -217,12 +218,15 @@ class School:
             cand = rng.uniform(c_lo, c_hi, (tries, 3))
             if self.walking:
                 cand[:, 1] = self.cage.bottom
-            if self.cage.is_cylinder:
+            if self.cage.is_cylinder and self.bird and len(others):
+                # near the flock, pulled inside the cylinder
                 r = np.hypot(cand[:, 0], cand[:, 2])
-                r_lo = min(self.cage.inner_radius + pad[0], self.cage.radius - pad[0])
-                scale = np.clip(r, r_lo, self.cage.radius - pad[0]) / np.maximum(r, 1e-9)
+                pad_r = min(float(pad[0]), 0.45 * (self.cage.radius - self.cage.inner_radius))
+                scale = np.clip(r, self.cage.inner_radius + pad_r, self.cage.radius - pad_r) / np.maximum(r, 1e-9)
                 cand[:, 0] *= scale
                 cand[:, 2] *= scale
+            elif self.cage.is_cylinder:
+                cand[:, [0, 2]] = self._annulus_samples(rng, tries, float(pad[0]))
             gaps = np.linalg.norm(cand[:, None, :] - all_pos[others][None, :, :], axis=2).min(axis=1) \
                 if len(others) else np.full(tries, np.inf)
             best = cand[int(np.argmax(gaps))]
@@ -234,6 +238,16 @@ class School:
         self._write_rows(agents.astype(np.int32), new_pos, rng.uniform(-np.pi, np.pi, count).astype(np.float32),
                          pitch * (0.0 if self.walking else 1.0),
                          rng.uniform(*s.speed_range, count).astype(np.float32))
+
+    def _annulus_samples(self, rng: np.random.Generator, count: int, pad: float) -> np.ndarray:
+        """``count`` (x, z) points uniform over the round cage's floor kept ``pad`` from its walls; the pad is
+        at most 0.3 of the corridor's width, so a ring a few body lengths wide still leaves a band between
+        its walls (a respawn clamped onto one radius would sit inside the inner wall's margin)."""
+        r_in, r_out = self.cage.inner_radius, self.cage.radius
+        pad = min(pad, 0.3 * (r_out - r_in))
+        r = np.sqrt(rng.uniform((r_in + pad) ** 2, (r_out - pad) ** 2, count))
+        theta = rng.uniform(-np.pi, np.pi, count)
+        return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
 
     def refresh_neighbours(self) -> None:
         """Rebuild the grid and neighbour lists after positions were set from outside a step."""
@@ -436,9 +450,15 @@ class School:
     def _flag_collisions(self):
         for i in self.pos:
             hit = 0
-            clearance, _ = self.cage.clearance(self.pos[i])
-            if clearance < WALL_MARGIN_BL * self.body_length[i]:
+            clearance, normal = self.cage.clearance(self.pos[i])
+            margin = WALL_MARGIN_BL * self.body_length[i]
+            if clearance < margin:
                 hit = 1
+                if ti.static(self.glancing_sin > 0.0):
+                    # heading nearly along the wall: a glide, held at the margin (CageConfig.glancing_deg)
+                    if -self.fwd[i].dot(normal) < self.glancing_sin:
+                        hit = 0
+                        self.pos[i] = self.cage.clamp_inside(self.pos[i], margin)
             for k in range(self.grid.nbr_count[i]):
                 j = self.grid.nbr_ids[i, k]
                 if self.grid.nbr_d2[i, k] < self._min_distance(i, j) ** 2:
