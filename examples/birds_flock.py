@@ -20,7 +20,7 @@ from cbil_taichi.shot import ShotSettings, run_shot
 def main(argv=None) -> int:
     parser = ArgumentParser(prog="birds_flock.py", description=__doc__.splitlines()[0])
     simulate.add_arguments(parser, task="alignment", species="jackdaw", fish=60)
-    parser.add_argument("--birds", type=positive_int, dest="fish", help="number of birds (default 60; --fish too)")
+    parser.add_argument("--birds", type=positive_int, dest="fish", metavar="N", help="number of birds (default 60; --fish too)")
     args = parser.parse_args(argv)
     run_shot(ShotSettings(
         out=Path(args.out), fish=args.fish, seconds=args.seconds, fps=args.fps, seed=args.seed, task="alignment",

@@ -19,7 +19,7 @@ from cbil_taichi.shot import ShotSettings, run_shot
 def main(argv=None) -> int:
     parser = ArgumentParser(prog="birds_walk.py", description=__doc__.splitlines()[0])
     simulate.add_arguments(parser, task="aggregation", species="jackdaw", fish=24)
-    parser.add_argument("--birds", type=positive_int, dest="fish", help="number of birds (default 24; --fish too)")
+    parser.add_argument("--birds", type=positive_int, dest="fish", metavar="N", help="number of birds (default 24; --fish too)")
     parser.set_defaults(controller="rules", seconds=6.0)
     args = parser.parse_args(argv)
     if args.controller == "learned":

@@ -167,3 +167,16 @@ def test_the_python_api_example_writes_the_school_it_built(tmp_path):
     assert "12 fish, 72 frames" in proc.stdout
     stage = Usd.Stage.Open(str(out))
     assert sum(1 for p in stage.Traverse() if p.IsA(UsdSkel.Root)) == 12
+
+
+@pytest.mark.parametrize("example", ["birds_flock.py", "birds_walk.py"])
+def test_the_birds_examples_help_speaks_of_birds(example):
+    import re
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    text = subprocess.run([sys.executable, str(root / "examples" / example), "--help"], capture_output=True,
+                          text=True, check=True).stdout
+    words = re.sub(r"--fish", "", text.replace("\n", " "))
+    assert "birds" in words and not re.search(r"\bfish\b|\bschools?\b", words), text

@@ -15,11 +15,16 @@ HELP = "simulate a school and write it to USD"
 def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: int = 100,
                   scene: str | None = None) -> None:
     """The shot options; ``task`` fixes the behaviour (the examples), None adds --task; ``scene``
-    fixes a reference scene (species and tank; no --species then)."""
+    fixes a reference scene (species and tank; no --species then). The help speaks of the species' kind
+    (fish and schools, or birds and flocks)."""
+    from ..config import load_species
+
+    bird = load_species(species).kind == "bird"
+    animals, group = ("birds", "flock") if bird else ("fish", "school")
     parser.add_argument("--out", required=True, help="file to write: .usda (text USD), .usdc / .usd (binary USD), "
-                        ".glb (glTF 2.0, one skinned fish each) or .npz (the point cache: per-frame positions, "
-                        "orientations, speeds; see exporters/points.py)")
-    parser.add_argument("--fish", type=positive_int, default=fish, help=f"number of fish (default {fish})")
+                        f".glb (glTF 2.0, one skinned {'bird' if bird else 'fish'} each) or .npz (the point cache: "
+                        "per-frame positions, orientations, speeds; see exporters/points.py)")
+    parser.add_argument("--fish", type=positive_int, default=fish, metavar="N", help=f"number of {animals} (default {fish})")
     parser.add_argument("--seconds", type=positive_float, default=10.0, help="shot length (default 10)")
     parser.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
@@ -40,17 +45,18 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
                         help="'learned': the shipped motion prior (default); 'rules': the rule controller; "
                              "'boids': plain flocking")
     parser.add_argument("--start", choices=STARTS, default="shot",
-                        help="'shot': a circling school starts already swimming round (default); 'training': "
-                             "random positions, headings within 45 degrees of one direction, as in training")
+                        help=f"'shot': the shot's own start (a circling {group} already going round; default); "
+                             "'training': random positions, headings within 45 degrees of one direction, as in "
+                             "training")
     parser.add_argument("--prior", default=None, help="motion prior .npz to run instead of the shipped one")
     parser.add_argument("--decision-period", type=positive_int, default=1, metavar="K",
-                        help="learned controller: decide for 1/K of the fish each step, in turn, the others "
-                             "keeping their last action (default 1; 8 makes a 10,000-fish step about 2.5x faster)")
+                        help=f"learned controller: decide for 1/K of the {animals} each step, in turn, the others "
+                             "keeping their last action (default 1; 8 makes a 10,000-agent step about 2.5x faster)")
     parser.add_argument("--instancing", action=argparse.BooleanOptionalAction, default=None,
-                        help="write USD as one PointInstancer over baked swim poses, with velocities: fast to "
-                             "write and open for big schools (10,000 fish x 300 frames export in 5 to 15 s here), "
-                             "where the default is a skinned SkelRoot per fish; on by default above "
-                             f"{INSTANCING_THRESHOLD:,} fish (--no-instancing keeps the skinned fish); USD only")
+                        help=f"write USD as one PointInstancer over baked poses, with velocities: fast to "
+                             f"write and open for big {group}s (10,000 {animals} x 300 frames export in 5 to 15 s "
+                             f"here), where the default is a skinned SkelRoot per animal; on by default above "
+                             f"{INSTANCING_THRESHOLD:,} {animals} (--no-instancing keeps them skinned); USD only")
     if scene is None:
         add_cage_arguments(parser)
     parser.add_argument("--preview", default=None,
