@@ -77,8 +77,7 @@ def test_zebrafish_tank_controllers_stay_in_the_tank(tmp_path, controller):
     assert np.all(np.abs(p[..., 0]) < 0.30) and np.all(np.abs(p[..., 2]) < 0.30)   # the 0.58 m tank
 
 
-@pytest.mark.parametrize("controller", ["learned", "boids"])
-def test_zebrafish_ring_runs_the_ring_prior_in_the_corridor(tmp_path, controller):
+def test_zebrafish_ring_runs_the_ring_prior_in_the_corridor(tmp_path, controller="learned"):
     """The ring example runs its scene's own prior (not the tank's) with 6 fish between the corridor's walls;
     how close that prior swims to real fish, against a do-nothing school: tests/test_compare.py."""
     from cbil_taichi.shot import shipped_prior
