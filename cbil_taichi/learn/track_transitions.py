@@ -51,16 +51,23 @@ def cache_key(piece, scene, mvae_sha256: str, stride: int, clip_frames: int) -> 
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
+def clip_pairs(num_frames: int, t: int, stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(clip starts, index of each pair's first clip, of its second) for pairs (s, s + t) starting every
+    ``stride`` frames of ``num_frames``: the row order of a piece's transitions."""
+    starts = np.arange(0, num_frames - 2 * t + 1, int(stride))
+    clip_starts = np.unique(np.concatenate([starts, starts + t]))
+    return clip_starts, np.searchsorted(clip_starts, starts), np.searchsorted(clip_starts, starts + t)
+
+
 def encode_piece(piece, scene, mvae, stride: int = DEFAULT_STRIDE) -> np.ndarray:
     """Transitions [P * copies, 2 * latent] of one piece (no cache)."""
     from ..video.reference import draw_tracks, symmetric_copies
 
     t = int(mvae.config.clip_shape[0])
     tracks = piece.tracks.resample(TARGET_FPS)
-    starts = np.arange(0, tracks.num_frames - 2 * t + 1, int(stride))
-    if len(starts) == 0:
+    clip_starts, first, second = clip_pairs(tracks.num_frames, t, stride)
+    if len(first) == 0:
         return np.zeros((0, 2 * mvae.config.latent_dim), np.float32)
-    clip_starts = np.unique(np.concatenate([starts, starts + t]))
     z = None
     per_chunk = max(1, CHUNK_FRAMES // max(int(stride), 1))
     for c in range(0, len(clip_starts), per_chunk):
@@ -73,7 +80,6 @@ def encode_piece(piece, scene, mvae, stride: int = DEFAULT_STRIDE) -> np.ndarray
             z = np.zeros((len(copies), len(clip_starts), mvae.config.latent_dim), np.float32)
         for k, copy in enumerate(copies):
             z[k, c:c + len(chunk)] = mvae.encode(copy.astype(np.float32))
-    first, second = np.searchsorted(clip_starts, starts), np.searchsorted(clip_starts, starts + t)
     return np.concatenate([np.concatenate([zk[first], zk[second]], axis=1) for zk in z]).astype(np.float32)
 
 
@@ -102,12 +108,10 @@ def piece_motion(piece, scene, clip_frames: int, stride: int = DEFAULT_STRIDE) -
 
     t = int(clip_frames)
     tracks = piece.tracks.resample(TARGET_FPS)
-    starts = np.arange(0, tracks.num_frames - 2 * t + 1, int(stride))
-    if len(starts) == 0:
+    clip_starts, first, second = clip_pairs(tracks.num_frames, t, stride)
+    if len(first) == 0:
         return np.zeros((0, PAIR_WIDTH), np.float32)
     world = scene.px_to_world(tracks.positions + 0.5)
-    clip_starts = np.unique(np.concatenate([starts, starts + t]))
     windows = world[clip_starts[:, None] + np.arange(t)[None, :]]
     features = clip_motion_features(windows, TARGET_FPS, float(scene.species_config.body_length), scene.cage)
-    first, second = np.searchsorted(clip_starts, starts), np.searchsorted(clip_starts, starts + t)
     return motion_pair_features(features, first, second)
