@@ -214,3 +214,63 @@ def test_evaluate_in_matches_evaluate():
     got = evaluate_in(env, controller_policy("rules"), 3, 0.5)
     for key in ("task_return", "task_return_std", "collisions_per_fish_minute", "mean_speed"):
         assert got[key] == pytest.approx(want[key], rel=1e-6, abs=1e-9), key
+
+
+def test_held_out_entries_parse_and_bad_entries_are_one_line():
+    from cbil_taichi.errors import UserError
+    from cbil_taichi.report.held_out import load_held_out
+    from cbil_taichi.video.reference import load_scene
+
+    entries = load_held_out()
+    assert {"circling_ring", "free_swimming_open_tank"} <= set(entries)
+    ring = entries["circling_ring"]
+    # the test split's files, never a training or validation trial
+    scene = load_scene("zebrafish_ring")
+    names = [p.name for p in ring.files(scene, Path("/data"))]
+    assert names == list(scene.test) and not set(names) & set(scene.train + scene.validation)
+    open_tank = entries["free_swimming_open_tank"]
+    assert [p.name for p in open_tank.files(load_scene("zebrafish_open_tank"), Path("/d"))] == ["trajectories.txt"]
+    for text, words in (('[a]\nbehaviour="x"\nscene="zebrafish_ring"\nfolder="f"\nprior="p"\nsplit="holdout"', "split"),
+                        ('[a]\nbehaviour="x"\nscene="s"\nfolder="f"\nprior="p"\ncolour=1', "unknown field"),
+                        ('[a]\nbehaviour="x"\nscene="s"\nfolder="f"\nprior="p"\n[a.rules]\nrandom={wall_lok=1}', "wall_lok"),
+                        ('[a]\nbehaviour="x"\nscene="s"\nfolder="f"\nprior="p"\n[a.rules]\nbirds={x=1}', "birds"),
+                        ("[a\n", "not valid TOML")):
+        with pytest.raises(UserError, match=words):
+            load_held_out(text)
+
+
+def test_held_out_entry_without_data_is_skipped_in_one_line(tmp_path):
+    res = run_cbil("report", "--out", str(tmp_path / "rep"), "--quick", "--quiet", "--task", "circling_ring",
+                   "--data", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "**circling_ring** (6 zebrafish" in md and "not found" in md
+    assert "## References" not in md  # no classic entry was asked for
+
+
+@pytest.mark.skipif(not (DATA / "epfl_zebrafish_ring6" / "trial_3_trajectories_nogaps.txt").is_file(),
+                    reason="the EPFL ring recordings are not beside the clone")
+def test_held_out_ring_entry_quick(tmp_path):
+    """The ring's test trials (their first 30 s) against every shipped ring prior and every rule row."""
+    from cbil_taichi.report.held_out import RULE_ROWS
+
+    out = tmp_path / "rep"
+    res = run_cbil("report", "--out", str(out), "--quick", "--quiet", "--task", "circling_ring", "--data", str(DATA))
+    assert res.returncode == 0, res.stderr
+    with open(out / "report.csv", newline="") as fh:
+        rows = {r["method"]: r for r in csv.DictReader(fh)}
+    assert list(rows) == ["cbil", "amp", "task", *RULE_ROWS, "real"]
+    assert rows["cbil"]["prior"] == "zebrafish_ring.npz" and rows["random"]["prior"].startswith("tuned: wall_look")
+    for m, r in rows.items():
+        js = [float(r[f"js_{k}"]) for k in ("polarisation", "milling", "nearest_neighbour_distance", "speed",
+                                             "turning_rate", "wall_distance")]
+        assert all(0.0 <= v <= 1.0 for v in js), m
+        assert float(r["js_mean6"]) == pytest.approx(np.mean(js), abs=1e-5)
+        assert float(r["js_mean6_low"]) <= float(r["js_mean6_high"])
+        assert 0.0 <= float(r["latent_js"]) <= 1.0
+        assert r["one_way_fraction"] == "" or float(r["one_way_fraction"]) >= 0.5  # blank: no direction held 5 s
+    # the real fish reverse; the circling rule never does; a school that does nothing is far from both
+    assert float(rows["real"]["reversal_rate"]) > 0.0 and float(rows["circling"]["reversal_rate"]) == 0.0
+    assert float(rows["zeros"]["js_mean6"]) > float(rows["cbil"]["js_mean6"])
+    md = (out / "report.md").read_text()
+    assert "real fish, each file against the others" in md and "mean of 6, cbil below every rule" in md

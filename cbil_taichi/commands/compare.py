@@ -95,7 +95,6 @@ def run(args) -> int:
         out = prepare_output(args.json, (".json",), "--json")
     from ..learn.prior import load_prior, shipped_prior_path
     from ..video.reference import load_scene
-    from ..video.track_reference import load_track_reference
 
     scene = load_scene(args.scene)
     species = scene.species_config
@@ -120,17 +119,13 @@ def run(args) -> int:
         if prior.metadata["species"] != species.name:
             raise UserError(f"prior {prior.path.name} is for {prior.metadata['species']}, scene '{scene.name}' "
                             f"films {species.name}; pass a prior trained in this scene")
-    fps = float(scene.fps) if scene.fps else None
-    # in a ring, pieces shorter than 10 s say little about direction changes and are left out; elsewhere 1 s
-    min_frames = int(math.ceil((10.0 if scene.cage.shape == "ring" else 1.0) * (fps or 30.0)))
-    pieces = load_track_reference(args.reference, scene, splits=None if args.split is None else (args.split,),
-                                  min_frames=min_frames)
+    from ..report.held_out import reference_pieces
 
+    pieces = reference_pieces(args.reference, scene, args.split)
     from ..runtime import init_taichi
 
     init_taichi()
-    from ..report.compare import compare_rows
-    from ..report.compare_run import film_controllers, real_samples
+    from ..report.compare_run import compare_scene
     from ..rundir import progress_bar
 
     mvaes, mvae_names = [], []
@@ -144,23 +139,12 @@ def run(args) -> int:
                                 f"'{scene.name}' films {scene.res} px; pass an MVAE made for this scene")
             mvaes.append(model)
             mvae_names.append(Path(resolved).stem)
-    real, folds = real_samples(pieces, scene)
-    rows_to_run = [n for n in names if n not in PRIOR_METHODS] + list(variants) + list(priors)
-    bar = progress_bar(len(rows_to_run) + 2, enabled=not args.quiet and sys.stderr.isatty(), unit="row")
-    rows, latents = film_controllers(scene, rows_to_run, priors, fish=args.fish or scene.fish, seconds=args.seconds,
-                                     schools=args.schools, seed=args.seed, fps=pieces[0].tracks.fps, bar=bar,
-                                     mvaes=mvaes, variants=variants)
-    table = compare_rows(rows, real, folds, seed=args.seed, bootstrap=args.bootstrap)
-    bar.update(1)
-    if mvaes:
-        from ..report.compare import latent_figures
-        from ..report.compare_run import real_latents
-
-        for k, real_z in enumerate(real_latents(pieces, scene, mvaes)):
-            figures = latent_figures(latents[k], real_z, seed=args.seed, bootstrap=min(args.bootstrap, 50))
-            for row in table:
-                row[f"latent_{k}"] = figures[row["controller"]]
-    bar.update(1)
+    rows = [n for n in names if n not in PRIOR_METHODS]
+    bar = progress_bar(len(rows) + len(variants) + len(priors) + 2, enabled=not args.quiet and sys.stderr.isatty(),
+                       unit="row")
+    table = compare_scene(scene, pieces, rows, priors, fish=args.fish or scene.fish, seconds=args.seconds,
+                          schools=args.schools, seed=args.seed, bootstrap=args.bootstrap, mvaes=mvaes,
+                          variants=variants, bar=bar)
     bar.close()
     from ..report.compare_run import format_table
 

@@ -48,19 +48,23 @@ def run(args) -> int:
     import dataclasses
     import shlex
 
+    from ..report.held_out import load_held_out
     from ..report.references import data_folder, load_references
     from ..report.run import ReportSettings, priors_dir, run_report
 
     specs = load_references()
     entries = list(specs.values())
+    held_out = list(load_held_out().values())
     if args.task:
-        known = sorted(set(specs) | {s.task for s in entries})
+        known = sorted(set(specs) | {s.task for s in entries} | {h.name for h in held_out})
         unknown = [t for t in args.task if t not in known]
         if unknown:
             raise UserError(f"--task {unknown[0]}: unknown entry or task; choose from {', '.join(known)}")
         entries = [s for s in entries if s.name in args.task or s.task in args.task]
+        held_out = [h for h in held_out if h.name in args.task or h.task in args.task]
     elif args.quick:
         entries = [s for s in entries if s.name in QUICK_ENTRIES]
+        held_out = []
     priors = Path(args.priors) if args.priors else priors_dir()
     if not priors.is_dir():
         raise UserError(f"--priors {priors} is not a folder; give the folder that holds the .npz/.json priors")
@@ -74,7 +78,7 @@ def run(args) -> int:
     settings = dataclasses.replace(settings, seed=args.seed)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", []))
     result = run_report(out, entries, settings, data, priors, mvae_path=args.mvae, progress=not args.quiet,
-                        command=command)
+                        command=command, held_out=held_out)
     trained = sum(r["status"] == "ok" for r in result["rows"])
     print(f"wrote {out / 'report.md'}, report.csv, report.json and {len(result['figures'])} figures "
           f"({trained} measured rows, {len(result['skipped'])} references skipped, {result['wall_s']:.0f} s)")

@@ -137,6 +137,30 @@ def film_controllers(scene, names, priors, fish: int, seconds: float, schools: i
     return rows, latents
 
 
+def compare_scene(scene, pieces, names, priors, fish: int, seconds: float, schools: int, seed: int,
+                  bootstrap: int, mvaes=(), variants=None, bar=None) -> list[dict]:
+    """The rows of `cbil compare` (report/compare.py's :func:`compare_rows`, with ``latent_<k>`` figures per
+    MVAE): every controller of ``names``, variant of ``variants`` and prior of ``priors`` (row name -> loaded
+    prior) filmed in ``scene`` against the recording's ``pieces``; ``bar`` advances once per row and twice more."""
+    from .compare import compare_rows, latent_figures
+
+    real, folds = real_samples(pieces, scene)
+    rows_to_run = [n for n in names if n not in priors] + list(variants or {}) + list(priors)
+    rows, latents = film_controllers(scene, rows_to_run, priors, fish=fish, seconds=seconds, schools=schools,
+                                     seed=seed, fps=pieces[0].tracks.fps, bar=bar, mvaes=mvaes, variants=variants)
+    table = compare_rows(rows, real, folds, seed=seed, bootstrap=bootstrap)
+    if bar is not None:
+        bar.update(1)
+    if mvaes:
+        for k, real_z in enumerate(real_latents(pieces, scene, mvaes)):
+            figures = latent_figures(latents[k], real_z, seed=seed, bootstrap=min(bootstrap, 50))
+            for row in table:
+                row[f"latent_{k}"] = figures[row["controller"]]
+    if bar is not None:
+        bar.update(1)
+    return table
+
+
 def format_table(table: list[dict], scene, pieces, mvae_names=()) -> str:
     """The comparison as a Markdown table (JS with its 90 % interval; ring scalars with ratios)."""
     minutes = sum(p.tracks.num_frames / p.tracks.fps for p in pieces) / 60.0

@@ -23,6 +23,9 @@ Measured (settings in :class:`ReportSettings`; docs/report.md has the definition
 Beside the methods, one row ``real`` per entry: the recording's own training block measured against its
 held-out block as every method is (latent JS, Frechet, the five statistics), the floor below which the
 column cannot tell a method from real fish.
+
+The held-out entries (recordings minutes long, on their scene's held-out split: report/held_out.py) are
+measured as `cbil compare` measures a scene; their ``real`` row is the leave-one-out floor.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ REAL = "real"
 """The row of the recording's own training block against its held-out block: how close real fish come."""
 STATS = ("polarisation", "milling", "nearest_neighbour_distance", "speed", "turning_rate")
 COLUMNS = ("entry", "task", "direction", "scene", "method", "prior", "status", "latent_js", "latent_js_std",
-           "frechet", *(f"js_{k}" for k in STATS), "js_mean5", "apd", "apd_std", "task_return", "task_return_std",
+           "frechet", *(f"js_{k}" for k in STATS), "js_mean5", "js_wall_distance", "js_mean6", "js_mean6_low",
+           "js_mean6_high", "reversal_rate", "one_way_fraction", "apd", "apd_std", "task_return", "task_return_std",
            "collisions_per_fish_minute", "training_steps")
 """The columns of report.csv, in order (empty where a value does not apply; see docs/report.md)."""
 
@@ -69,13 +73,20 @@ class ReportSettings:
     reference_stride: int = 1
     tsne_points: int = 300
     tsne_iterations: int = 1000
+    held_out_schools: int = 4
+    held_out_seconds: float = 120.0
+    held_out_bootstrap: int = 200
+    held_out_reference_s: float | None = None
+    """Held-out entries (report/held_out.py): schools x seconds per row, bootstrap draws, and the seconds of
+    each piece of the recording read (None: all of it)."""
     seed: int = 0
 
     @classmethod
     def quick(cls) -> "ReportSettings":
         return cls(episodes=1, seconds=2.0, settle_s=0.5, max_fish=10, eval_episodes=2, eval_fish=8,
                    eval_seconds=1.0, apd_trajectories=4, apd_frames=10, apd_states=2, reference_stride=5,
-                   tsne_points=40, tsne_iterations=250)
+                   tsne_points=40, tsne_iterations=250, held_out_schools=2, held_out_seconds=10.0,
+                   held_out_bootstrap=10, held_out_reference_s=30.0)
 
 
 def priors_dir() -> Path:
@@ -330,9 +341,29 @@ def _fmt(v, digits=3) -> str:
 
 def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | None, priors: Path,
                mvae_path=None, progress: bool = True, root: Path = Path("."), log=print,
-               command: str = "cbil report") -> dict:
-    """Measure every method on every entry and write report.md, report.csv, report.json and the PNGs
-    into ``out`` (which must exist and be writable); returns the results."""
+               command: str = "cbil report", held_out: list = ()) -> dict:
+    """Measure every method on every entry and on every ``held_out`` entry (report/held_out.py) and write
+    report.md, report.csv, report.json and the PNGs into ``out`` (which must exist and be writable); returns
+    the results."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    # one thread for torch and the BLAS / OpenMP pools while the report runs: the batches here are small,
+    # and spinning worker threads cost far more than they give on a busy 2-core machine
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(1):
+            return _measure_and_write(out, entries, settings, data, priors, mvae_path, progress, root, log,
+                                      command, held_out)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress, root, log, command,
+                       held_out) -> dict:
+    import time
+
     from tqdm import tqdm
 
     from ..learn.imitation import load_frozen_mvae
@@ -341,20 +372,13 @@ def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | 
     from . import figures
     from .references import build_reference
 
-    import time
-
-    import torch
-    from threadpoolctl import threadpool_limits
-
     t0 = time.perf_counter()
-    # one thread for torch and the BLAS / OpenMP pools: the batches here are small, and spinning
-    # worker threads cost far more than they give on a busy 2-core machine
-    torch.set_num_threads(1)
-    limits = threadpool_limits(1)
     init_taichi()
     mvae, _ = load_frozen_mvae(mvae_path)
     rows, refs, skipped, latents, curves, ablations, clusters = [], {}, {}, {}, {}, {}, {}
-    jobs = sum(len(METHODS) + 1 for _ in entries)
+    from .held_out import RULE_ROWS, held_out_rows
+
+    jobs = sum(len(METHODS) + 1 for _ in entries) + len(held_out) * (len(LEARNED) + len(RULE_ROWS) + 2)
     bar = tqdm(total=jobs, desc="cbil report", unit="run", disable=not progress, dynamic_ncols=True)
     for spec in entries:
         bar.set_postfix_str(f"{spec.name}: reference")
@@ -411,20 +435,31 @@ def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | 
             clusters[spec.name] = (meta.get("imitation") or {}).get("clusters")
         if spec.task != "none" and spec.prior not in curves:
             curves[spec.prior] = {m: training_curve(find_prior(priors, spec.prior, m), root) for m in LEARNED}
+    held_summaries = {}
+    for spec in held_out:
+        bar.set_postfix_str(f"{spec.name}: held-out split")
+        done = bar.n
+        try:
+            held_rows, held_summaries[spec.name] = held_out_rows(spec, data, priors, mvae, settings, bar)
+            rows += held_rows
+        except UserError as exc:
+            skipped[spec.name] = str(exc)
+            log(f"skipped {spec.name}'s reference: {exc}")
+        bar.update(done + len(LEARNED) + len(RULE_ROWS) + 2 - bar.n)  # rows of priors not shipped
     bar.close()
 
     files = figures.write_figures(out, entries, refs, latents, curves, clusters, settings, log=log)
     result = {"command": command, "wall_s": time.perf_counter() - t0,
               "settings": dataclasses.asdict(settings), "rows": rows, "skipped": skipped,
               "ablation_source": ablations, "references": {k: _ref_summary(r) for k, r in refs.items() if r},
+              "held_out": held_summaries,
               "curves": {k: {m: c.get("source", "none") for m, c in v.items()} for k, v in curves.items()},
               "figures": files}
     from .write import write_csv, write_json, write_markdown
 
     write_csv(out / "report.csv", rows)
     write_json(out / "report.json", result)
-    write_markdown(out / "report.md", result, entries)
-    limits.restore_original_limits()
+    write_markdown(out / "report.md", result, entries, held_out)
     return result
 
 
