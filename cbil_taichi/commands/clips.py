@@ -5,6 +5,11 @@ Every source goes through the same path as in the paper: binary silhouettes -> T
 segmented by background subtraction; track files (2D pixels or 3D metres) are drawn by the
 silhouette renderer; simulated schools of rule controllers with randomised parameters are rendered
 from randomised cameras.
+
+With ``--scene``, track files are drawn in that scene's framing (the clips the style reward and `cbil
+compare` encode), only the blocks of the scene's training split (a validation or test file is refused: held-out
+recordings never reach an MVAE fit), optionally played faster and slower (``--speeds``), and rule schools
+(Boids, the circling rule, the random walk, the goal rules) are filmed in the scene (``--scene-rules``).
 """
 
 from pathlib import Path
@@ -27,6 +32,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--frames", type=positive_int, default=10, help="frames per clip T (default 10)")
     parser.add_argument("--stride", type=positive_int, default=5, help="window stride for videos and tracks")
     parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--scene", default=None, help="draw --tracks in this scene's framing, its training split only "
+                        "(a built-in scene such as zebrafish_ring, or a scene .toml)")
+    parser.add_argument("--speeds", default="1", help="with --scene: playback speeds of the tracks, comma-separated "
+                        "(e.g. 1,1.5,0.667: so that reconstructing a clip needs its speed)")
+    parser.add_argument("--scene-rules", type=float, default=0.0, metavar="SECONDS",
+                        help="with --scene: seconds of each rule controller's schools filmed in the scene (default 0)")
 
 
 def run(args) -> int:
@@ -35,6 +46,7 @@ def run(args) -> int:
     for path in args.video + args.tracks:
         if not Path(path).is_file():
             raise UserError(f"{path} does not exist; check the path")
+    scene = _scene_options(args)
     out = prepare_output(args.out, (".npz",))
     from ..runtime import init_taichi
 
@@ -43,6 +55,10 @@ def run(args) -> int:
     from ..video.windows import windows_to_clipset
 
     sets = []
+    if scene is not None:
+        sets += scene_clipsets(scene, args.tracks, _speeds(args.speeds), args.frames, args.stride, args.scene_rules,
+                               args.seed)
+        args.tracks = []
     for path in args.video:
         from ..video.io import read_video
         from ..video.segment import BackgroundSegmenter, resize_keep_aspect
@@ -71,6 +87,89 @@ def run(args) -> int:
     print(f"wrote {out.resolve()}: {clips.num_clips} clips ({int((clips.split == TRAIN).sum())} train, "
           f"{int((clips.split == TEST).sum())} test), {args.frames} x {args.size} x {args.size}")
     return 0
+
+
+def _speeds(text: str) -> list[float]:
+    try:
+        speeds = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        speeds = []
+    if not speeds or not all(0.1 <= v <= 10.0 for v in speeds):
+        raise UserError(f"--speeds {text}: give playback speeds between 0.1 and 10, comma-separated, e.g. 1,1.5,0.667")
+    return speeds
+
+
+def _scene_options(args):
+    """The scene of ``--scene`` (None without it), with its options checked before any work."""
+    if args.scene is None:
+        if args.scene_rules or args.speeds != "1":
+            raise UserError("--speeds and --scene-rules draw in a scene: give --scene too")
+        return None
+    from ..video.reference import load_scene
+    from ..video.track_reference import check_training_files
+
+    scene = load_scene(args.scene)
+    if args.video:
+        raise UserError("--scene draws track files; a video is segmented in its own framing (leave out --video, or "
+                        "--scene)")
+    if args.size != scene.res:
+        raise UserError(f"--size {args.size}: scene '{scene.name}' films {scene.res} px clips; leave out --size")
+    if not (args.scene_rules >= 0 and np.isfinite(args.scene_rules)):
+        raise UserError(f"--scene-rules {args.scene_rules} must be a number of seconds >= 0")
+    _speeds(args.speeds)
+    check_training_files(args.tracks, scene)
+    return scene
+
+
+SCENE_RULES = ("boids", "circling", "random", "rules")
+
+
+def scene_clipsets(scene, tracks, speeds, frames: int, stride: int, rule_seconds: float, seed: int) -> list:
+    """Clip sets of the track files' training blocks drawn in ``scene`` at each playback speed (each piece split
+    4:1 by contiguous time), and of ``rule_seconds`` of each rule controller's schools filmed there (one school
+    in five is test)."""
+    import dataclasses
+
+    from ..video.clips import TEST, TRAIN, ClipSet
+    from ..video.reference import draw_tracks
+    from ..video.track_reference import load_track_reference
+    from ..video.windows import TARGET_FPS, windows_to_clipset
+
+    sets = []
+    fps = float(scene.fps) if scene.fps else TARGET_FPS
+    pieces = load_track_reference(tracks, scene, splits=("train",), min_frames=int(np.ceil(2 * frames * fps / TARGET_FPS)))
+    for piece in pieces:
+        for speed in speeds:
+            played = dataclasses.replace(piece.tracks, fps=piece.tracks.fps * speed).resample(TARGET_FPS)
+            if played.num_frames < frames:
+                continue
+            drawn = draw_tracks(played, scene, piece.file)
+            sets.append(windows_to_clipset(drawn, TARGET_FPS, f"{piece.file}@x{speed:g}", T=frames, stride=stride))
+        print(f"{piece.file} [{piece.split or 'whole'}]: drawn at x{', x'.join(f'{v:g}' for v in speeds)}")
+    if tracks and not sets:
+        raise UserError(f"no training block of the tracks is {frames} frames long in scene '{scene.name}'; give its "
+                        f"train files ({', '.join(scene.train) or 'none named'})")
+    if rule_seconds > 0:
+        from ..config import SimConfig
+        from ..report.compare_run import make_controller
+        from ..report.run import film_school
+        from ..sim.school import School
+        from ..video.reference import make_scene_renderer
+
+        envs = 5
+        school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=envs, seed=seed,
+                                                                     mode="animation"))
+        renderer = make_scene_renderer(scene, envs, scene.fish)
+        for name in SCENE_RULES:
+            ctrl = make_controller(name, scene, seed=seed)
+            school.reset(seed)
+            ctrl.bind(school)
+            _, clips = film_school(school, ctrl, renderer, 5.0, rule_seconds / envs, frames)
+            school_of = np.arange(len(clips)) // (len(clips) // envs)
+            split = np.where(school_of == envs - 1, TEST, TRAIN).astype(np.uint8)
+            sets.append(ClipSet(clips.astype(bool), split, np.full(len(clips), f"sim:{name}@{scene.name}"), TARGET_FPS))
+            print(f"{name} in {scene.name}: {len(clips)} clips")
+    return sets
 
 
 def _guess_body_length(tracks) -> float:
