@@ -79,7 +79,7 @@ class ShotSettings:
     decision_period: int = 1
     """'learned': ask the prior for 1/k of the fish each simulation step, in turn, the others keeping
     their last output (Unity ML-Agents' DecisionRequester); k = 1 decides for every fish every step. The
-    shipped circling prior keeps its task return up to k = 8 (benchmarks/decision_period.py), which makes a
+    shipped circling prior keeps its task return up to k = 8 (experiments/decision_period.py), which makes a
     10,000-fish step about 2.5 times faster."""
     instancing: bool | None = None
     """USD as one PointInstancer over baked swim poses (exporters/usd_instanced.py) instead of a skinned

@@ -120,3 +120,21 @@ def evaluate_prior_object(ppo, task: TaskConfig, species: SpeciesConfig, episode
     residual learner's base controller, as from :func:`controller_policy`)."""
     return evaluate(ppo_policy(ppo, base), task, species, episodes=episodes, seed=seed, cage=cage, fish=fish,
                     seconds=seconds)
+
+
+COLLISION_KINDS = ("side wall", "surface", "bottom", "fish")
+
+
+def collision_kinds(school, agents) -> list[str]:
+    """What each agent of ``agents`` hit, from where it is, for agents whose episode just ended (before they
+    respawn): 'side wall' (a ring's inner wall included), 'surface', 'bottom' or, inside every margin, 'fish'."""
+    import numpy as np
+
+    from ..sim.school import WALL_MARGIN_BL
+
+    cage = school.cage  # the geometry: top and bottom where the species' kind puts them
+    pos = school.pos.to_numpy()[agents]
+    margin = WALL_MARGIN_BL * school.body_length.to_numpy()[agents] + 1e-3
+    side = school.cage_config.side_clearance(pos)
+    return ["side wall" if s < m else "surface" if t < m else "bottom" if b < m else "fish"
+            for s, t, b, m in zip(side, cage.top - pos[:, 1], pos[:, 1] - cage.bottom, margin)]

@@ -1,6 +1,6 @@
 """The appearance gap on test_B: can a linear probe on MVAE latents tell segmented video from rendering?
 
-    python benchmarks/appearance_gap.py [--mvae cbil_taichi/priors/mvae.npz] [--scene zebrafish_tank]
+    python experiments/appearance_gap.py [--mvae cbil_taichi/priors/mvae.npz] [--scene zebrafish_tank]
         [--stride 2] [--sim-envs 16] [--sim-seconds 20] [--save-clips DIR] [--threads 1]
 
 idtracker.ai's test_B.avi has both a video and tracks of the same 508 frames, so the same fish can be turned
@@ -10,7 +10,7 @@ into clips two ways (cbil_taichi.video.reference, in the scene's framing):
 * ``tracks``: the trajectories drawn by the scene renderer through the scene camera.
 
 Each path gives clips of 10 frames at 30 fps every ``--stride`` frames. The probe is StandardScaler +
-LogisticRegression (as benchmarks/probe_mvae.py) on z = model.encode(clips), held out by time: the recording
+LogisticRegression (as experiments/probe_mvae.py) on z = model.encode(clips), held out by time: the recording
 is cut into ``--folds`` contiguous blocks, the probe trains on the clips of all blocks but one and is tested on
 the left-out block (clips within one clip length of a block edge are dropped from training, so no training clip
 shares a frame with a test clip); the accuracy is the mean over folds. 0.5 means the two are indistinguishable
@@ -28,12 +28,14 @@ set (.npz) for `cbil latents` (the t-SNE figure).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
+from reference_data import data_root  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = data_root() / "idtrackerai_zebrafish8"

@@ -1,6 +1,6 @@
 """What a decision period costs a prior trained without one: `cbil evaluate` with held outputs.
 
-    python benchmarks/decision_period.py [--prior cbil_taichi/priors/circling.npz] [--periods 1 2 3 4]
+    python experiments/decision_period.py [--prior cbil_taichi/priors/circling.npz] [--periods 1 2 3 4]
         [--episodes 10] [--seed 0]
 
 Each row is the evaluation `cbil evaluate` runs (10 episodes of 50 fish x 20 s from seeded random

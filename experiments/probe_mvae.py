@@ -1,6 +1,6 @@
 """Does the MVAE's latent carry motion, not only appearance? Linear probes on z of rendered schools.
 
-    python benchmarks/probe_mvae.py [--mvae cbil_taichi/priors/mvae.npz] [--envs 20] [--clips 10]
+    python experiments/probe_mvae.py [--mvae cbil_taichi/priors/mvae.npz] [--envs 20] [--clips 10]
 
 Two probes, each a logistic regression on z = encode(clip), trained on the clips of the first 3/4
 of the environments and tested on the rest (no school is in both):

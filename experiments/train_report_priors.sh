@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The `cbil train` runs that make every prior `cbil report` lists as "not trained" (issue 13 item 2).
 #
-#   bash benchmarks/train_report_priors.sh            # all of them, one after the other (hours on 2 cores)
-#   bash benchmarks/train_report_priors.sh circling_amp alignment_cbil   # only these
-#   SMOKE=1 bash benchmarks/train_report_priors.sh    # each command for 4,096 agent-steps into /tmp: checks the flags
+#   bash experiments/train_report_priors.sh            # all of them, one after the other (hours on 2 cores)
+#   bash experiments/train_report_priors.sh circling_amp alignment_cbil   # only these
+#   SMOKE=1 bash experiments/train_report_priors.sh    # each command for 4,096 agent-steps into /tmp: checks the flags
 #
 # Run from the repository root with the virtual environment active and the recordings in ../shared/data
 # (DATA=... to point elsewhere). Each run exports its prior into cbil_taichi/priors/ under the name the

@@ -1,6 +1,6 @@
 """Task return in tenths of an episode: where in the 20 s does a controller lose its return?
 
-    python benchmarks/task_return_over_time.py --task alignment
+    python experiments/task_return_over_time.py --task alignment
 
 Runs the rule controller, Boids and the shipped prior of the task as `cbil evaluate` does (10
 episodes of 50 fish x 20 s, seed 0) and prints the mean scaled task reward over each 2 s tenth,
@@ -8,6 +8,8 @@ then over the whole episode (the evaluation's task return).
 """
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -16,7 +18,8 @@ from cbil_taichi.config import TaskConfig, load_species
 from cbil_taichi.env.evaluation import EVAL_SECONDS, controller_policy, evaluation_env, obs_version_of, prior_policy
 from cbil_taichi.learn.prior import load_prior
 from cbil_taichi.runtime import init_taichi
-from eval_priors import PRIORS
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
+from eval_priors import PRIORS  # noqa: E402
 
 
 def curve(policy, task, species, episodes, seed, tenths=10):

@@ -1,6 +1,6 @@
 """Would an MVAE that has seen the sea-cage framing still tell the simulation from the recording?
 
-    python benchmarks/scene_framed_clips.py --base runs/mvae/clips_s2.npz --out runs/mvae/clips_scene.npz
+    python experiments/scene_framed_clips.py --base runs/mvae/clips_s2.npz --out runs/mvae/clips_scene.npz
         [--scenes tuna_sea_cage sardine_sea_cage] [--frames 0 144] [--sim-clips 600] [--stride 2]
 
 Adds to the MVAE's clip set (``--base``, what ``cbil clips`` wrote) the clips of the two sea-cage scenes of
@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
+from reference_data import data_root  # noqa: E402
 
 RECORDING = "trajectorytools_zebrafish100/test_trajectories.npy"
 CONTROLLERS = (("boids", None), ("rules", "circling"), ("rules", "alignment"), ("rules", "aggregation"),

@@ -2,7 +2,7 @@
 polarisation distributions (and milling, turning rate for reference) for the bird prior, Boids with default
 parameters and the alignment rule controller.
 
-    python benchmarks/bird_stats.py [--data ../shared/data] [--prior cbil_taichi/priors/jackdaw_alignment.npz]
+    python experiments/bird_stats.py [--data ../shared/data] [--prior cbil_taichi/priors/jackdaw_alignment.npz]
                                     [--episodes 6] [--birds 30] [--seconds 10] [--warmup 3] [--stats]
 
 Reference: Ling et al. 2019, "Behavioural plasticity and the transition to order in jackdaw flocks", Nat
@@ -26,6 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
 from reference_data import data_root  # noqa: E402
 
 GOOD_FRAMES = (100, 300)

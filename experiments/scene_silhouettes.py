@@ -1,6 +1,6 @@
 """How should rendered fish look to match segmented ones? test_B's tracks drawn several ways against its video.
 
-    python benchmarks/scene_silhouettes.py [--scene zebrafish_tank]
+    python experiments/scene_silhouettes.py [--scene zebrafish_tank]
 
 Every variant draws idtracker.ai's test_B trajectories in the scene's framing (scene_camera) and compares them
 frame by frame with the segmented, letterboxed test_B.avi (both at the video's 28.07 fps, all 508 frames):
@@ -11,12 +11,14 @@ difference of the foreground centroids (clip pixels). Variants: point sampling a
 """
 
 import argparse
+import sys
 import dataclasses
 from pathlib import Path
 
 import numpy as np
 
-from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
+from reference_data import data_root  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = data_root() / "idtrackerai_zebrafish8"

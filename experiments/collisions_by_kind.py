@@ -1,6 +1,6 @@
 """Where and when controllers collide: side walls, surface, bottom or other fish, by time window.
 
-    python benchmarks/collisions_by_kind.py --task circling [--direction counterclockwise] \\
+    python experiments/collisions_by_kind.py --task circling [--direction counterclockwise] \\
         [--rules '{}' '{"wall_brake": 3}'] [--priors cbil_taichi/priors/circling.npz]
 
 Runs each controller as `cbil evaluate` does (10 episodes of 50 fish x 20 s, seed 0) and counts
@@ -15,29 +15,12 @@ import numpy as np
 import torch
 
 from cbil_taichi.config import TaskConfig, load_species
-from cbil_taichi.env.evaluation import (EVAL_FISH, EVAL_SECONDS, controller_policy, evaluation_env, obs_version_of,
-                                        prior_policy)
+from cbil_taichi.env.evaluation import (COLLISION_KINDS as KINDS, EVAL_FISH, EVAL_SECONDS, collision_kinds,
+                                        controller_policy, evaluation_env, obs_version_of, prior_policy)
 from cbil_taichi.learn.prior import load_prior
 from cbil_taichi.runtime import init_taichi
-from cbil_taichi.sim.school import WALL_MARGIN_BL
 
 WINDOWS_S = (0, 1, 2, 4, 10, 20)
-KINDS = ("side wall", "surface", "bottom", "fish")
-
-
-def what_was_hit(school, agents) -> list[str]:
-    """The kind of collision of each agent whose episode just ended (before it respawns)."""
-    cage = school.cage
-    pos = school.pos.to_numpy()[agents]
-    margin = WALL_MARGIN_BL * school.body_length.to_numpy()[agents] + 1e-3
-    if cage.is_cylinder:
-        side = cage.radius - np.hypot(pos[:, 0], pos[:, 2])
-    else:
-        side = np.minimum(cage.half_x - np.abs(pos[:, 0]), cage.half_z - np.abs(pos[:, 2]))
-    kinds = []
-    for s, t, b, m in zip(side, cage.top - pos[:, 1], pos[:, 1] - cage.bottom, margin):
-        kinds.append("side wall" if s < m else "surface" if t < m else "bottom" if b < m else "fish")
-    return kinds
 
 
 def count(policy, task, species, episodes, seed) -> np.ndarray:
@@ -48,7 +31,7 @@ def count(policy, task, species, episodes, seed) -> np.ndarray:
 
     def counting_respawn(agents, rng, **kw):
         window = min(np.searchsorted(WINDOWS_S, clock["t"], side="right") - 1, len(WINDOWS_S) - 2)
-        for kind in what_was_hit(env.school, agents):
+        for kind in collision_kinds(env.school, agents):
             table[window, KINDS.index(kind)] += 1
         return respawn(agents, rng, **kw)
 

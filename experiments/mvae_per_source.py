@@ -1,6 +1,6 @@
 """Held-out reconstruction of an MVAE per real source: which recordings are hard to draw?
 
-    python benchmarks/mvae_per_source.py --data runs/mvae/clips_s2.npz [--mvae cbil_taichi/priors/mvae.npz]
+    python experiments/mvae_per_source.py --data runs/mvae/clips_s2.npz [--mvae cbil_taichi/priors/mvae.npz]
 
 Uses the training run's split (the clip set's test block) and the same baseline as the shipped
 metrics: every pixel's mean over the real training clips. Prints, per real source, the held-out

@@ -1,6 +1,6 @@
 """Rule controllers with changed parameters on a task: which teacher is worth cloning?
 
-    python benchmarks/eval_rule_variants.py --task aggregation --species sardine --controller boids \\
+    python experiments/eval_rule_variants.py --task aggregation --species sardine --controller boids \\
         '{}' '{"cohesion": 2.0}'
 
 Each JSON object overrides fields of the controller's parameters (GoalRuleParams for "rules",

@@ -1,6 +1,6 @@
 """Why does a column of `cbil report` saturate? Four measurements of one entry of references.toml.
 
-    python benchmarks/report_saturation.py --entry aggregation [--method boids] [--data DIR]
+    python experiments/report_saturation.py --entry aggregation [--method boids] [--data DIR]
         [--episodes 4] [--seconds 20] [--retime 2] [--depth-bl 3]
 
 For the entry's reference and one controller (a rule controller, or a learned method's shipped prior):
@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
+from reference_data import data_root  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,6 @@
 """Does the held-out block decide the latent JS? Each fifth of test_B against the rest, and every controller.
 
-    python benchmarks/zebrafish_folds.py [--prior NAME=PATH ...] [--folds 5] [--episodes 8] [--seconds 20]
+    python experiments/zebrafish_folds.py [--prior NAME=PATH ...] [--folds 5] [--episodes 8] [--seconds 20]
 
 The recording (idtracker.ai's test_B, ../shared/data/idtrackerai_zebrafish8) is cut into ``--folds``
 equal time blocks. For each block: the latent JS of the real clips of the other blocks to this block's
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import zebrafish_imitation as zi  # noqa: E402  (its scene, controllers and simulation)
 
 

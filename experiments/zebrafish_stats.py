@@ -1,7 +1,7 @@
 """Speed, turning rate, acceleration and nearest-neighbour distance of real zebrafish (the numbers behind
 cbil_taichi/species/zebrafish.toml).
 
-    python benchmarks/zebrafish_stats.py [--data ../shared/data] [--smooth-s 0.1]
+    python experiments/zebrafish_stats.py [--data ../shared/data] [--smooth-s 0.1]
 
 Tracks: idtrackerai_zebrafish8/test_trajectories_idtrackerai.npy (idtracker.ai test video test_B.avi, 8 adult
 zebrafish, 28 fps, body length 58 px; Polavieja lab, GPL-3.0, via trajectorytools 0.4.2) and
@@ -13,13 +13,15 @@ the turning rate is the time derivative of the unwrapped heading, counted where 
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
-from reference_data import data_root  # the benchmarks' folder is on sys.path when run
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # its helpers
+from reference_data import data_root  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PCT = [5, 25, 50, 75, 95, 99]
