@@ -63,23 +63,46 @@ def test_rule_controllers_drive_the_examples_too(tmp_path, controller):
 
 
 @pytest.mark.parametrize("controller", ["learned", "rules", "boids"])
-def test_zebrafish_tank_controllers_stay_in_the_tank(tmp_path, controller):
-    """The zebrafish example exports 8 fish inside the tank with each controller (an export and
-    containment check; the learned behaviour is checked against zero actions in test_circling_check)."""
+def test_zebrafish_tank_exports_8_fish_with_each_controller(tmp_path, controller):
+    """A smoke run of the zebrafish example with each controller (a shot clamps every fish into the tank, so
+    where they swim says nothing here: the next test checks that where nothing clamps)."""
     out = tmp_path / "zebrafish.usda"
     proc = run("zebrafish_tank.py", out, "--controller", controller, "--seconds", "1")
     assert "8 zebrafish" in proc.stdout and f"{controller} controller" in proc.stdout
     stage = Usd.Stage.Open(str(out))
     assert sum(p.IsA(UsdSkel.Root) for p in stage.Traverse()) == 8
-    from test_tuna_circle_example import fish_tracks
-
-    p = fish_tracks(stage)
-    assert np.all(np.abs(p[..., 0]) < 0.30) and np.all(np.abs(p[..., 2]) < 0.30)   # the 0.58 m tank
 
 
-def test_zebrafish_ring_runs_the_ring_prior_in_the_corridor(tmp_path, controller="learned"):
-    """The ring example runs its scene's own prior (not the tank's) with 6 fish between the corridor's walls;
-    how close that prior swims to real fish, against a do-nothing school: tests/test_compare.py."""
+def test_zebrafish_tank_prior_keeps_off_the_walls_where_nothing_clamps():
+    """The example's prior in its tank in training mode (no clamp; a fish that meets a wall swims through it),
+    from the training start: its fish stay inside, a school that does nothing leaves the tank."""
+    from cbil_taichi.config import SimConfig, TaskConfig
+    from cbil_taichi.controllers.base import ZeroController
+    from cbil_taichi.controllers.learned import LearnedController
+    from cbil_taichi.learn.prior import load_prior
+    from cbil_taichi.shot import shipped_prior
+    from cbil_taichi.sim.school import School
+    from cbil_taichi.video.reference import load_scene
+
+    scene = load_scene("zebrafish_tank")
+    school = School(scene.species_config, scene.cage, SimConfig(num_agents=8, num_envs=4, seed=0, mode="training"))
+    outside = {}
+    for name, ctrl in (("learned", LearnedController(load_prior(shipped_prior("none", "zebrafish", "zebrafish_tank")),
+                                                     TaskConfig(name="none"), precision="float32")),
+                       ("zeros", ZeroController())):
+        school.reset(0, heading="spread", spread_deg=45.0)
+        ctrl.bind(school)
+        left = np.zeros(school.num_agents, bool)
+        for _ in range(300):  # 10 s
+            school.step(ctrl.act(school))
+            left |= scene.cage.side_clearance(school.pos.to_numpy()) < 0.0
+        outside[name] = left.mean()
+    assert outside["zeros"] > 0.5, outside  # the check can fail: still fish cross the walls
+    assert outside["learned"] <= 0.1, outside
+def test_zebrafish_ring_example_exports_its_scenes_prior_in_the_corridor(tmp_path, controller="learned"):
+    """The ring example runs its scene's own prior (not the tank's) and exports 6 fish in the corridor (the
+    shot's clamp keeps them there); how close that prior swims to real fish, against a do-nothing school:
+    tests/test_compare.py."""
     from cbil_taichi.shot import shipped_prior
     from test_tuna_circle_example import fish_tracks
 
