@@ -174,10 +174,10 @@ def _held_out_checks(rows, entry, ring: bool) -> list[str]:
         return ["cbil: not trained, nothing to check"]
     rules = [r for r in (_by(rows, entry, m) for m in RULE_ROWS if m != "zeros") if r and r.get("js_mean6") is not None]
     best = min(rules, key=lambda r: r["js_mean6"])
-    beyond = c["js_mean6_high"] < best["js_mean6_low"]
-    out = [f"mean of 6, cbil below every rule: {'holds' if c['js_mean6'] < best['js_mean6'] else 'does not hold'} "
-           f"({c['js_mean6']:.3f} against {best['method']}'s {best['js_mean6']:.3f}; "
-           f"{'beyond' if beyond else 'not beyond'} the intervals)"]
+    below = c["js_mean6"] < best["js_mean6"]
+    beyond = "; beyond the intervals" if c["js_mean6_high"] < best["js_mean6_low"] else "; not beyond the intervals"
+    out = [f"mean of 6, cbil below every rule: {'holds' if below else 'does not hold'} "
+           f"({c['js_mean6']:.3f} against {best['method']}'s {best['js_mean6']:.3f}{beyond if below else ''})"]
     if c.get("latent_js") is not None:
         lat = min(rules, key=lambda r: r.get("latent_js", math.inf))
         out.append(f"latent JS, cbil below every rule: {'holds' if c['latent_js'] < lat['latent_js'] else 'does not hold'}"
