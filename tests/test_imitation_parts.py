@@ -80,13 +80,16 @@ def test_input_noise_keeps_d_from_separating_close_samples():
 
 
 @pytest.mark.parametrize("noise", [0.0, 0.5])
-def test_discriminator_state_round_trip(noise):
+def test_discriminator_state_round_trip(noise, tmp_path):
     rng = np.random.default_rng(1)
     ref = rng.normal(size=(64, 6)).astype(np.float32)
     a = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=2, batch_size=16, input_noise=noise), seed=3)
     a.update(rng.normal(size=(20, 6)))
     b = DiscriminatorLearner(ref, DiscriminatorConfig(steps_per_update=2, batch_size=16, input_noise=noise), seed=9)
-    b.load_arrays(a.arrays())
+    from cbil_taichi.weights import read_state, write_state
+
+    write_state(tmp_path / "d.npz", {"discriminator": a.state_dict()}, {}, format="test", version=1)
+    b.load_state_dict(read_state(tmp_path / "d.npz", format="test", version=1, what="d", fix="-")[0]["discriminator"])
     x = rng.normal(size=(10, 6)).astype(np.float32)
     np.testing.assert_array_equal(a.probability(x), b.probability(x))
     recent = rng.normal(size=(20, 6))

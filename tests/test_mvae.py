@@ -317,7 +317,6 @@ def test_cli_train_resume_latents_and_bad_input(tmp_path, cli_main, capsys):
     meta2 = json.loads((tmp_path / "priors" / "mvae.json").read_text())
     assert meta2["training"]["epochs"] == 2 and meta2["training"]["steps"] == 2 * meta["training"]["steps"]
     assert len((tmp_path / "priors" / "mvae.log.csv").read_text().splitlines()) == 3
-
     final = (tmp_path / "priors" / "mvae.npz").read_bytes()
     capsys.readouterr()
     bad = [
@@ -385,3 +384,45 @@ def test_cli_augment_is_recorded(tmp_path, cli_main):
     meta = json.loads((tmp_path / "aug.json").read_text())
     assert meta["settings"]["augment"] is True and meta["settings"]["real_weight"] == 2
     assert "--augment" in meta["command"] and "real" in meta["metrics"]
+
+
+def test_training_state_round_trip_continues_the_same_run(tmp_path):
+    """The trainer's checkpoint (model, AdamW, both RNGs, the epoch's order) read back continues bit for bit."""
+    from cbil_taichi.weights import generator_state, set_generator_state
+
+    config = MVAEConfig.from_dict(TINY)
+    clips = torch.from_numpy(ClipSet.load(write_clips(tmp_path / "c.npz")).clips[:8]).float()
+
+    def learner(seed):
+        torch.manual_seed(seed)
+        model = MaskedVideoAutoEncoder(config)
+        return model, torch.optim.AdamW(model.parameters(), lr=1e-3), torch.Generator().manual_seed(seed), \
+            np.random.default_rng(seed)
+
+    def step(model, opt, gen, rng):
+        loss = model.loss(clips[np.sort(rng.permutation(8)[:4])], generator=gen)["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    a = learner(0)
+    step(*a)
+    ckpt.write_training_state(tmp_path / "ck", {"model": a[0].state_dict(), "optimizer": a[1].state_dict(),
+                                                "torch_rng": a[2].get_state(), "numpy_rng": generator_state(a[3])},
+                              {"kind": "mvae-train", "config": config.to_dict()})
+    state, _ = ckpt.read_training_state(tmp_path / "ck")
+    b = learner(7)
+    b[0].load_state_dict(state["model"])
+    b[1].load_state_dict(state["optimizer"])
+    b[2].set_state(state["torch_rng"])
+    set_generator_state(b[3], state["numpy_rng"])
+    step(*a)
+    step(*b)
+    for (name, x), y in zip(a[0].state_dict().items(), b[0].state_dict().values()):
+        assert torch.equal(x, y), name
+    model, _ = ckpt.load_mvae(tmp_path / "ck")  # a training checkpoint loads as an MVAE too
+    assert model.config == config
+    # a checkpoint of the layout before the state trees is refused in one line
+    ckpt.write_pair(tmp_path / "old", ckpt.model_arrays(a[0]), {"kind": "mvae-train", "config": config.to_dict()})
+    with pytest.raises(UserError, match="older cbil-taichi.*without --resume"):
+        ckpt.read_training_state(tmp_path / "old")

@@ -258,7 +258,7 @@ def test_checkpoint_round_trip_resumes_identically(tmp_path):
         assert all(z[k].dtype != object for k in z.files)
 
     clone = PPO.for_env(env, cfg, seed=99)  # different init and RNG until loaded
-    assert load_checkpoint(path, clone) == {"iteration": 1, "note": "x"}
+    assert load_checkpoint(path, clone) == ({"iteration": 1, "note": "x"}, {})
     for (name, a), (_, b) in zip(ppo.model.state_dict().items(), clone.model.state_dict().items()):
         assert torch.equal(a, b), name
     s_a, s_b = ppo.optimizer.state_dict(), clone.optimizer.state_dict()
@@ -281,14 +281,37 @@ def test_checkpoint_round_trip_resumes_identically(tmp_path):
         assert torch.equal(a, b)
 
 
-def test_checkpoint_keeps_extra_arrays_with_the_learner(tmp_path):
+def test_checkpoint_keeps_other_states_with_the_learner(tmp_path):
     env = TargetEnv(num_agents=4)
     ppo = PPO.for_env(env, PPOConfig(num_steps=2))
-    disc = {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "step": np.array(7)}
-    path = save_checkpoint(tmp_path / "c.npz", ppo, {"update": 3}, extra_arrays=disc)
-    extra, arrays = load_checkpoint(path, PPO.for_env(env, PPOConfig(num_steps=2)), with_arrays=True)
-    assert extra == {"update": 3} and sorted(arrays) == ["step", "w"]
-    assert np.array_equal(arrays["w"], disc["w"]) and int(arrays["step"]) == 7
+    rng = np.random.default_rng(5)
+    rng.random(3)
+    disc = {"w": torch.arange(6.0).reshape(2, 3), "counts": np.array([7, 8]), "steps": (1, 2.5),
+            "by_id": {0: {"m": torch.ones(2)}}, "rng": rng.bit_generator.state}
+    path = save_checkpoint(tmp_path / "c.npz", ppo, {"update": 3}, states={"discriminator": disc})
+    extra, states = load_checkpoint(path, PPO.for_env(env, PPOConfig(num_steps=2)))
+    got = states["discriminator"]
+    assert extra == {"update": 3} and list(states) == ["discriminator"]
+    assert torch.equal(got["w"], disc["w"]) and np.array_equal(got["counts"], disc["counts"])
+    assert got["steps"] == (1, 2.5) and torch.equal(got["by_id"][0]["m"], torch.ones(2))
+    again = np.random.default_rng(0)
+    again.bit_generator.state = got["rng"]  # a numpy RNG state, as JSON, continues the same stream
+    assert again.random() == rng.random()
+    with pytest.raises(ValueError, match="ppo"):
+        save_checkpoint(tmp_path / "d.npz", ppo, {}, states={"ppo": {}})
+
+
+def test_a_checkpoint_of_the_previous_layout_is_refused_in_one_line(tmp_path):
+    from cbil_taichi.learn.ppo import CHECKPOINT_FORMAT
+    from cbil_taichi.weights import write_weights
+
+    env = TargetEnv(num_agents=4)
+    ppo = PPO.for_env(env, PPOConfig(num_steps=2))
+    write_weights(tmp_path / "old.npz", {"ppo/model/w": np.zeros(2)}, {"state": {}, "extra": {}},
+                  format=CHECKPOINT_FORMAT, version=2)
+    with pytest.raises(UserError, match="format version 2.*without --resume") as exc:
+        load_checkpoint(tmp_path / "old.npz", ppo)
+    assert "\n" not in str(exc.value)
 
 
 def test_checkpoint_errors_are_user_errors(tmp_path):

@@ -211,40 +211,28 @@ class DiscriminatorLearner:
         return {k: v / cfg.steps_per_update for k, v in sums.items()}
 
     # -- state ---------------------------------------------------------------------------------
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Everything to resume, as numpy arrays (for an allow_pickle=False .npz)."""
-        out = {f"model.{k}": v.detach().numpy().copy() for k, v in self.model.state_dict().items()}
-        opt = self.optimizer.state_dict()
-        for pid, st in opt["state"].items():
-            for k, v in st.items():
-                out[f"adam.{pid}.{k}"] = np.asarray(v.detach().numpy() if torch.is_tensor(v) else v)
-        rep = self.replay.state()
-        out["replay.data"], out["replay.head"] = rep["data"], rep["head"]
-        out["norm.mean"], out["norm.std"] = self.mean, self.std
-        out["num_updates"] = np.int64(self.num_updates)
-        out["rng"] = np.frombuffer(repr(self.rng.bit_generator.state).encode(), np.uint8)
-        out["noise_rng"] = self._noise.get_state().numpy().copy()
-        return out
+    def state_dict(self) -> dict:
+        """Everything to resume (a tree for :func:`cbil_taichi.weights.write_state`): D, Adam, the replay
+        buffer, the input normalisation, the update count and both RNG states."""
+        from ..weights import generator_state
 
-    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        """Restore :meth:`arrays`; ValueError when the shapes do not match this learner."""
-        state = {k[len("model."):]: torch.from_numpy(np.array(v)) for k, v in arrays.items() if k.startswith("model.")}
+        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "replay": self.replay.state(), "norm": {"mean": self.mean, "std": self.std},
+                "num_updates": int(self.num_updates), "rng": generator_state(self.rng),
+                "noise_rng": self._noise.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`; ValueError when the shapes do not match this learner."""
+        from ..weights import set_generator_state
+
         try:
-            self.model.load_state_dict(state)
-        except RuntimeError as exc:
+            self.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError) as exc:
             raise ValueError(str(exc).splitlines()[0]) from None
-        opt = self.optimizer.state_dict()
-        for key, v in arrays.items():
-            if key.startswith("adam."):
-                _, pid, name = key.split(".", 2)
-                opt["state"].setdefault(int(pid), {})[name] = torch.from_numpy(np.array(v))
-        self.optimizer.load_state_dict(opt)
-        self.replay.load({"data": arrays["replay.data"], "head": arrays["replay.head"]})
-        self.mean, self.std = np.array(arrays["norm.mean"]), np.array(arrays["norm.std"])
+        self.replay.load(state["replay"])
+        self.mean, self.std = np.array(state["norm"]["mean"]), np.array(state["norm"]["std"])
         self._ref_t = self._norm(self.reference)
-        self.num_updates = int(arrays["num_updates"])
-        import ast
-
-        self.rng.bit_generator.state = ast.literal_eval(bytes(arrays["rng"]).decode())
-        if "noise_rng" in arrays:  # absent from checkpoints written before input_noise existed
-            self._noise.set_state(torch.from_numpy(np.array(arrays["noise_rng"], np.uint8)))
+        self.num_updates = int(state["num_updates"])
+        set_generator_state(self.rng, state["rng"])
+        self._noise.set_state(torch.as_tensor(state["noise_rng"], dtype=torch.uint8))

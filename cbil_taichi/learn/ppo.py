@@ -53,12 +53,12 @@ import torch
 from torch import nn
 
 from ..errors import UserError
-from ..weights import read_weights, write_weights
+from ..weights import read_state, write_state
 from .networks import ActorCritic, clip_action
 from .normalize import ReturnScaler, RunningMeanStd
 
 CHECKPOINT_FORMAT = "cbil-ppo-checkpoint"
-CHECKPOINT_VERSION = 2  # 2: the weights format (hash in place of a token; extra arrays)
+CHECKPOINT_VERSION = 3  # 2: the weights format (hash in place of a token); 3: named state trees
 
 
 @dataclass(frozen=True)
@@ -550,85 +550,39 @@ def rollout(env, ppo: PPO, obs: torch.Tensor, teacher=None, base=None) -> torch.
     return obs
 
 
-# -- checkpoints: npz (arrays) + JSON sidecar (structure and metadata), no pickle ---------------
+# -- checkpoints: the project's weights format, state trees by weights.write_state ------------------
 
-def _flatten(tree: Any, prefix: str, arrays: dict[str, np.ndarray]) -> Any:
-    """JSON skeleton of ``tree`` with each tensor/array moved into ``arrays`` under a path key."""
-    if isinstance(tree, torch.Tensor):
-        arrays[prefix] = tree.detach().cpu().numpy()
-        return {"__array__": prefix, "torch": True}
-    if isinstance(tree, np.ndarray):
-        arrays[prefix] = tree
-        return {"__array__": prefix, "torch": False}
-    if isinstance(tree, dict):
-        if tree and all(isinstance(k, int) for k in tree):  # optimizer state is keyed by int
-            return {"__intdict__": [[k, _flatten(v, f"{prefix}/{k}", arrays)] for k, v in tree.items()]}
-        if not all(isinstance(k, str) for k in tree):
-            raise TypeError(f"cannot store dict keys at {prefix!r}: {list(tree)}")
-        return {k: _flatten(v, f"{prefix}/{k}", arrays) for k, v in tree.items()}
-    if isinstance(tree, (list, tuple)):
-        items = [_flatten(v, f"{prefix}/{i}", arrays) for i, v in enumerate(tree)]
-        return {"__tuple__": items} if isinstance(tree, tuple) else items
-    if tree is None or isinstance(tree, (bool, int, float, str)):
-        return tree
-    if isinstance(tree, (np.integer, np.floating, np.bool_)):
-        return tree.item()
-    raise TypeError(f"cannot store {type(tree).__name__} at {prefix!r} in a checkpoint")
+def save_checkpoint(path: str | Path, ppo: PPO, extra: dict | None = None, states: dict | None = None) -> Path:
+    """Write the learner's :meth:`PPO.state_dict` to ``path`` (.npz) and its .json in the project's weights
+    format (``cbil_taichi/weights.py``: each file atomic, the .json carrying the .npz's hash, so a pair torn by
+    a crash between the two renames is caught on load).
 
-
-def _unflatten(skel: Any, arrays) -> Any:
-    if isinstance(skel, dict):
-        if "__array__" in skel:
-            arr = arrays[skel["__array__"]]
-            return torch.from_numpy(arr.copy()) if skel["torch"] else arr
-        if "__tuple__" in skel:
-            return tuple(_unflatten(v, arrays) for v in skel["__tuple__"])
-        if "__intdict__" in skel:
-            return {int(k): _unflatten(v, arrays) for k, v in skel["__intdict__"]}
-        return {k: _unflatten(v, arrays) for k, v in skel.items()}
-    if isinstance(skel, list):
-        return [_unflatten(v, arrays) for v in skel]
-    return skel
-
-
-def save_checkpoint(path: str | Path, ppo: PPO, extra: dict | None = None,
-                    extra_arrays: dict[str, np.ndarray] | None = None) -> Path:
-    """Write ``path`` (.npz, arrays) and ``path`` with .json (structure, config, ``extra``) in the
-    project's weights format (``cbil_taichi/weights.py``: each file atomic, the .json carrying the
-    .npz's hash, so a pair torn by a crash between the two renames is caught on load).
-
-    ``extra`` must be JSON-serialisable; ``extra_arrays`` (say a discriminator's state) are saved in the
-    same .npz under ``extra/``, so that they can never be from another save than the learner's.
+    ``extra`` must be JSON-serialisable; ``states`` are other learners' state trees (say the discriminator's
+    ``state_dict()``) saved in the same pair, so that they can never be from another save than the policy's.
     """
     path = Path(path)
     if path.suffix != ".npz":
         raise UserError(f"checkpoint path {path} must end in .npz")
-    arrays: dict[str, np.ndarray] = {}
-    skeleton = _flatten(ppo.state_dict(), "ppo", arrays)
-    for key, value in (extra_arrays or {}).items():
-        arrays[f"extra/{key}"] = value
-    write_weights(path, arrays, {"state": skeleton, "extra": extra or {}}, format=CHECKPOINT_FORMAT,
-                  version=CHECKPOINT_VERSION, allow_nan=True)
+    if "ppo" in (states or {}):
+        raise ValueError("'ppo' is the policy's own state; name the other states otherwise")
+    write_state(path, {"ppo": ppo.state_dict(), **(states or {})}, {"extra": extra or {}}, format=CHECKPOINT_FORMAT,
+                version=CHECKPOINT_VERSION, allow_nan=True)
     return path
 
 
-def load_checkpoint(path: str | Path, ppo: PPO, with_arrays: bool = False):
-    """Restore ``ppo`` from ``save_checkpoint`` files; returns ``extra`` (and the ``extra_arrays`` when
-    ``with_arrays``). Problems: UserError."""
+def load_checkpoint(path: str | Path, ppo: PPO) -> tuple[dict, dict]:
+    """Restore ``ppo`` from :func:`save_checkpoint` files; returns (``extra``, the other ``states``).
+    Problems: UserError."""
     path = Path(path)
-    arrays, meta = read_weights(path, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION,
-                                what="checkpoint", fix="re-save it or start a new run")
+    states, meta = read_state(path, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, what="checkpoint",
+                              fix="start the run again without --resume (checkpoints of other versions are not read)")
     try:
-        state = _unflatten(meta["state"], arrays)
-        ppo.load_state_dict(state)
+        ppo.load_state_dict(states.pop("ppo"))
     except (KeyError, ValueError, TypeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UserError(f"checkpoint {path} does not fit this learner ({msg}); "
                         f"use the same observation/action sizes and network config") from None
-    extra = meta.get("extra", {})
-    if not with_arrays:
-        return extra
-    return extra, {k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")}
+    return meta.get("extra", {}), states
 
 
 __all__ = ["PPOConfig", "PPO", "RolloutBuffer", "compute_gae", "explained_variance", "rollout",

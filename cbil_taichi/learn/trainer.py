@@ -7,7 +7,8 @@ A run folder holds::
     checkpoint.npz    PPO state (+ .json; the weights format of cbil_taichi/weights.py), written atomically
                       every ``checkpoint_seconds``; with --method cbil|amp it also holds D, its optimiser
                       and replay buffer (under extra/), so that learner and discriminator are one save
-    reference.npz     with --method cbil|amp: the reference transitions and the clusters (reused on --resume)
+    reference.npz     with --method cbil|amp: the reference transitions and the clusters (reused on --resume),
+    reference.json    in the project's weights format
     imitation.json    with --method cbil|amp: references and their time blocks, K, frequencies, centres
     prior.npz/.json   the exported motion prior (weights, normalisation, metadata), at the end
 """
@@ -27,6 +28,7 @@ from ..env.vec_env import HEADING_SPREAD_DEG, W_BIO, SchoolEnv
 from ..errors import UserError
 from ..rundir import CheckpointTimer, CsvLog, progress_bar
 from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
+from ..weights import read_weights, write_weights
 from .ppo import PPO, PPOConfig, load_checkpoint, rollout, save_checkpoint
 
 TRAIN_PPO = {"update_epochs": 5, "num_minibatches": 8, "init_log_std": -1.0}
@@ -39,6 +41,8 @@ CRITIC_WARMUP_UPDATES = 4
 """Updates that train only the critic when a run starts from a prior, a cloned controller or a
 residual on a rule controller: none brings a critic, and advantages from an untrained one would
 first unlearn the policy."""
+REFERENCE_FORMAT = "cbil-imitation-reference"
+"""The weights format of a run's reference.npz / .json (the reference transitions and clusters)."""
 
 LOG_FIELDS = ["update", "agent_steps", "seconds", "agent_steps_per_s", "reward", "task_return",
               "collisions_per_agent_step"]
@@ -128,8 +132,8 @@ class Trainer:
             saved = None
             ref_path = self.out / "reference.npz"
             if ref_path.is_file() and (self.out / "run.json").is_file():
-                with np.load(ref_path, allow_pickle=False) as data:
-                    saved = {k: data[k] for k in data.files}
+                saved, _ = read_weights(ref_path, format=REFERENCE_FORMAT, version=1, what="imitation reference",
+                                        fix="start the run again without --resume")
             self.imitation = build_imitation(run.method, list(run.references), load_scene(run.scene), run.envs,
                                              run.fish, run.mvae, run.disc, run.seed, saved=saved,
                                              style_input=run.style_input)
@@ -185,11 +189,15 @@ class Trainer:
             if diffs:
                 raise UserError(f"--resume: the run in {self.out} differs in {', '.join(diffs)}; "
                                 "resume it with its own settings or choose another --out")
-            extra, disc_arrays = load_checkpoint(self.checkpoint_path, self.ppo, with_arrays=True)
+            extra, states = load_checkpoint(self.checkpoint_path, self.ppo)
             if self.imitation is not None:
-                if not disc_arrays:
+                if "discriminator" not in states:
                     raise UserError(f"--resume: {self.checkpoint_path} holds no discriminator; start a new run")
-                self.imitation.learner.load_arrays(disc_arrays)
+                try:
+                    self.imitation.learner.load_state_dict(states["discriminator"])
+                except (KeyError, ValueError) as exc:
+                    raise UserError(f"--resume: {self.checkpoint_path}'s discriminator does not fit this run ({exc}); "
+                                    "start a new run") from None
             self.elapsed = float(extra.get("seconds", 0.0))
             self.log.truncate("update", int(extra.get("update", 0)))
             self.env.rng = np.random.default_rng([self.run.seed, int(extra.get("update", 0))])
@@ -216,9 +224,8 @@ class Trainer:
                 with torch.no_grad():
                     self.ppo.model.log_std.fill_(math.log(std))
             if self.imitation is not None:
-                with atomic_path(self.out / "reference.npz") as tmp:
-                    with open(tmp, "wb") as fh:
-                        np.savez(fh, **self.imitation.arrays())
+                write_weights(self.out / "reference.npz", self.imitation.arrays(), {"method": self.run.method},
+                              format=REFERENCE_FORMAT, version=1)
                 with atomic_path(self.out / "imitation.json") as tmp:
                     tmp.write_text(json.dumps(self.imitation.summary(), indent=1))
             with atomic_path(meta_path) as tmp:
@@ -286,7 +293,7 @@ class Trainer:
         return row
 
     def save_checkpoint(self, seconds: float) -> None:
-        disc = None if self.imitation is None else self.imitation.learner.arrays()
+        states = {} if self.imitation is None else {"discriminator": self.imitation.learner.state_dict()}
         save_checkpoint(self.checkpoint_path, self.ppo, {"update": self.ppo.num_updates, "seconds": seconds,
-                                                         "agent_steps": self.ppo.global_step}, extra_arrays=disc)
+                                                         "agent_steps": self.ppo.global_step}, states=states)
 

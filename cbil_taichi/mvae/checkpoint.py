@@ -2,8 +2,9 @@
 arrays in ``<name>.npz`` (no pickles) plus a JSON sidecar ``<name>.json``.
 
 * The ``.npz`` holds every tensor as a plain array (``np.savez``, loaded with ``allow_pickle=False``):
-  ``model/<state_dict key>`` for the weights, and for training checkpoints ``optim/<i>/<key>``
-  (AdamW moments per parameter) and ``rng/torch`` (the torch CPU generator state).
+  ``model/<state_dict key>`` for the weights; a training checkpoint is the trainer's state trees
+  (:func:`cbil_taichi.weights.write_state`: ``model``, ``optimizer``, the RNG states, the epoch's order), so
+  its ``model/...`` arrays load as an MVAE too.
 * The ``.json`` holds ``format``, ``format_version``, ``version`` (the package), ``kind``
   (``"mvae"`` or ``"mvae-train"``), ``config`` (an :class:`MVAEConfig` dict), ``npz_sha256``
   (the hash of the companion ``.npz``, so a torn pair or a truncated file is caught) and whatever
@@ -25,7 +26,7 @@ import torch
 
 from .. import __version__
 from ..errors import UserError
-from ..weights import read_weights, weight_paths, write_weights
+from ..weights import read_weights, unflatten_state, weight_paths, write_state, write_weights
 from .model import MaskedVideoAutoEncoder, MVAEConfig
 
 CHECKPOINT_FORMAT = "cbil-mvae"
@@ -68,6 +69,22 @@ def read_pair(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str,
             raise UserError(f"{npz_path}: array {key} contains NaN or infinite values; the run diverged, "
                             "retrain with a lower --lr")
     return arrays, meta
+
+
+def write_training_state(path: str | os.PathLike, state: dict[str, Any], meta: dict[str, Any]) -> tuple[Path, Path]:
+    """A training checkpoint: the state trees ``state`` (``model`` among them) and ``meta``, as one pair."""
+    return write_state(path, state, {**_jsonable(meta), "version": __version__}, format=CHECKPOINT_FORMAT,
+                       version=CHECKPOINT_FORMAT_VERSION)
+
+
+def read_training_state(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(state trees, metadata) of :func:`write_training_state`; damage, or a checkpoint of an older layout, is a
+    one-line UserError."""
+    arrays, meta = read_pair(path)
+    if not isinstance(meta.get("state"), dict):
+        raise UserError(f"{weight_paths(path)[1]} is a checkpoint of an older cbil-taichi; start the run again "
+                        f"without --resume (delete the checkpoint pair first)")
+    return {name: unflatten_state(tree, arrays) for name, tree in meta["state"].items()}, meta
 
 
 def model_arrays(model: MaskedVideoAutoEncoder) -> dict[str, np.ndarray]:

@@ -43,7 +43,7 @@ from ..errors import UserError
 from ..precision import resolve
 from ..rundir import CheckpointTimer, CsvLog, progress_bar
 from ..video.clips import TEST, TRAIN, ClipSet
-from ..weights import weight_paths
+from ..weights import generator_state, set_generator_state, weight_paths
 from . import checkpoint as ckpt
 from .model import MaskedVideoAutoEncoder, MVAEConfig, active_dimensions, active_units
 
@@ -169,38 +169,6 @@ def lr_at(s: TrainSettings, step: int, frac: float) -> float:
     return s.lr * warm * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * frac)))
 
 
-# -- optimizer and RNG state as arrays --------------------------------------------------------------
-
-
-def optimizer_arrays(opt: torch.optim.Optimizer) -> dict[str, np.ndarray]:
-    arrays = {}
-    for i, state in opt.state_dict()["state"].items():
-        for k, v in state.items():
-            arrays[f"optim/{i}/{k}"] = (v.detach().cpu().numpy() if isinstance(v, torch.Tensor)
-                                        else np.asarray(v, dtype=np.float64))
-    return arrays
-
-
-def load_optimizer(opt: torch.optim.Optimizer, arrays: dict[str, np.ndarray], where: Path) -> None:
-    sd = opt.state_dict()
-    state: dict[int, dict[str, torch.Tensor]] = {}
-    for key, arr in arrays.items():
-        if key.startswith("optim/"):
-            _, i, k = key.split("/", 2)
-            state.setdefault(int(i), {})[k] = torch.from_numpy(np.array(arr))
-    n_params = len(sd["param_groups"][0]["params"])
-    if state and (max(state) >= n_params):
-        raise UserError(f"{where}: optimizer state does not fit the model; start a fresh run without --resume")
-    for i, st in state.items():
-        if "step" in st:
-            st["step"] = st["step"].to(torch.float32).reshape(())
-    sd["state"] = state
-    try:
-        opt.load_state_dict(sd)
-    except (ValueError, RuntimeError) as exc:
-        raise UserError(f"{where}: optimizer state does not fit the model ({exc})") from exc
-
-
 # -- evaluation ---------------------------------------------------------------------------------------
 
 
@@ -275,12 +243,12 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     all_clips = clipset.clips  # bool [N, T, H, W]
 
     run_log = CsvLog(paths["log"], LOG_FIELDS)
-    resume_arrays: dict[str, np.ndarray] | None = None
+    resume_state: dict[str, Any] | None = None
     resume_meta: dict[str, Any] = {}
     if s.resume:
         if not ckpt_json.is_file():
             raise UserError(f"--resume: no checkpoint {ckpt_json} to resume; start without --resume")
-        resume_arrays, resume_meta = ckpt.read_pair(paths["ckpt"])
+        resume_state, resume_meta = ckpt.read_training_state(paths["ckpt"])
         stored = ckpt.read_config(resume_meta, ckpt_json)
         if stored != s.config:
             diff = {k: [v, getattr(s.config, k)] for k, v in stored.to_dict().items() if getattr(s.config, k) != v}
@@ -321,12 +289,16 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     step = epoch = pos = 0
     elapsed_before = 0.0
     perm = rng.permutation(epoch_idx)
-    if resume_arrays is not None:
-        ckpt.load_state(model, resume_arrays, ckpt_npz)
-        load_optimizer(opt, resume_arrays, ckpt_npz)
-        gen.set_state(torch.from_numpy(np.array(resume_arrays["rng/torch"], dtype=np.uint8)))
-        rng.bit_generator.state = resume_meta["numpy_rng"]
-        perm = np.array(resume_arrays["loop/perm"], dtype=np.int64)
+    if resume_state is not None:
+        try:
+            ckpt.load_state(model, {f"model/{k}": v.numpy() for k, v in resume_state["model"].items()}, ckpt_npz)
+            opt.load_state_dict(resume_state["optimizer"])
+            gen.set_state(resume_state["torch_rng"])
+            set_generator_state(rng, resume_state["numpy_rng"])
+            perm = np.asarray(resume_state["perm"], dtype=np.int64)
+        except (KeyError, ValueError, RuntimeError) as exc:
+            raise UserError(f"--resume: {ckpt_npz} does not fit this run ({str(exc).splitlines()[0]}); start a "
+                            f"fresh run with another --out") from None
         step, epoch, pos = int(resume_meta["step"]), int(resume_meta["epoch"]), int(resume_meta["position"])
         elapsed_before = float(resume_meta.get("seconds", 0.0))
         log(f"resuming {ckpt_npz} at epoch {epoch}, step {step}")
@@ -345,12 +317,12 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     eval_idx = test_idx[np.linspace(0, len(test_idx) - 1, min(EVAL_CLIPS, len(test_idx))).astype(int)]
 
     def save_checkpoint(finished: bool) -> None:
-        arrays = {**ckpt.model_arrays(model), **optimizer_arrays(opt),
-                  "rng/torch": gen.get_state().numpy(), "loop/perm": perm}
-        ckpt.write_pair(paths["ckpt"], arrays, {**common_meta, "kind": "mvae-train",
-                                                "config": s.config.to_dict(), "step": step, "epoch": epoch,
-                                                "position": pos, "seconds": elapsed_now(),
-                                                "numpy_rng": rng.bit_generator.state, "finished": finished})
+        state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "torch_rng": gen.get_state(),
+                 "numpy_rng": generator_state(rng), "perm": perm}
+        ckpt.write_training_state(paths["ckpt"], state, {**common_meta, "kind": "mvae-train",
+                                                         "config": s.config.to_dict(), "step": step, "epoch": epoch,
+                                                         "position": pos, "seconds": elapsed_now(),
+                                                         "finished": finished})
 
     t_start = time.monotonic()
 
