@@ -8,7 +8,7 @@ import argparse
 
 import numpy as np
 
-from cbil_taichi.video.reference import load_scene
+from cbil_taichi.video.scene import load_scene
 from cbil_taichi.video.track_reference import load_track_reference
 from reference_data import data_root
 from timing import calls_per_second

@@ -27,7 +27,8 @@ def main() -> None:
     from cbil_taichi.controllers.boids import BoidsController
     from cbil_taichi.render.silhouette import SilhouetteRenderer
     from cbil_taichi.sim.school import School
-    from cbil_taichi.video.reference import load_scene, make_scene_renderer, scene_camera
+    from cbil_taichi.video.scene import load_scene
+    from cbil_taichi.render.scene_renderer import make_scene_renderer, scene_camera
 
     scene = load_scene(args.scene)
     fish = args.fish or scene.fish

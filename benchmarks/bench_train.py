@@ -218,7 +218,7 @@ def imitation_rates(args):
     from cbil_taichi.learn.ppo import PPO, PPOConfig, rollout
     from cbil_taichi.learn.trainer import TRAIN_PPO
     from cbil_taichi.env.vec_env import SchoolEnv
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     scene = load_scene(args.imitation_scene)
     real = data_root() / "idtrackerai_zebrafish8" / "test_trajectories_idtrackerai.npy"

@@ -46,7 +46,8 @@ def reference_data(scene, mvae, video: Path, tracks: Path):
     training-block video clips, and the block boundary."""
     from cbil_taichi.metrics import collective_statistics
     from cbil_taichi.video.clips import TEST, TRAIN
-    from cbil_taichi.video.reference import reference_windows, symmetric_copies
+    from cbil_taichi.video.reference import reference_windows
+    from cbil_taichi.video.symmetry import symmetric_copies
     from cbil_taichi.video.tracks import load_tracks
 
     windows = reference_windows(video, scene, T=10, stride=1)
@@ -89,7 +90,7 @@ def simulate(scene, factory, episodes: int, seconds: float, seed: int, settle_s:
     """Positions [E, F, N, 3] and clips [E * C, 10, H, W] of one controller in the scene."""
     from cbil_taichi.config import SimConfig
     from cbil_taichi.sim.school import School
-    from cbil_taichi.video.reference import make_scene_renderer
+    from cbil_taichi.render.scene_renderer import make_scene_renderer
 
     school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=episodes,
                                                                 seed=seed, mode="animation"))
@@ -127,10 +128,10 @@ def main() -> int:
     if not DATA.is_dir():
         print(f"error: {DATA} not found: this benchmark needs the idtracker.ai zebrafish recording", file=sys.stderr)
         return 2
-    from cbil_taichi.learn.imitation import load_frozen_mvae
+    from cbil_taichi.mvae.checkpoint import load_frozen_mvae
     from cbil_taichi.metrics import collective_statistics, compare_collective, frechet_distance, js_divergence
     from cbil_taichi.runtime import init_taichi
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     init_taichi()
     priors = {}

@@ -4,6 +4,7 @@ import importlib
 import sys
 
 from .cli_support import ArgumentParser, run_cli
+from .progress import add_progress_arguments, mode_from_args, set_mode
 
 # subcommand name -> module under cbil_taichi.commands (imported only when used: start-up stays fast)
 SUBCOMMANDS = {
@@ -30,9 +31,12 @@ def _main(argv=None) -> int:
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         p.error = lambda message, _p=p: _p.exit(2, f"{_p.prog}: error: {message}; see --help\n")
         module.add_arguments(p)
+        if "--quiet" not in p._option_string_actions:  # the shot commands add the flags themselves
+            add_progress_arguments(p)
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     args.argv = argv  # the command line as typed, recorded by commands that write metadata
+    set_mode(mode_from_args(args))
     return modules[args.command].run(args)
 
 

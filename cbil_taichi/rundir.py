@@ -1,13 +1,12 @@
 """What both training loops (PPO in ``learn/trainer.py``, the MVAE in ``mvae/train.py``) keep in a
 run folder besides their weights: a CSV log that survives a kill and is cut back on resume, a timer
-for periodic checkpoints, and a progress bar (tqdm) on stderr.
+for periodic checkpoints (their progress display: cbil_taichi/progress.py).
 """
 
 from __future__ import annotations
 
 import csv
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Iterable
@@ -85,12 +84,3 @@ class CheckpointTimer:
 
     def reset(self) -> None:
         self.last = time.monotonic()
-
-
-def progress_bar(total: float, enabled: bool = True, unit: str = "it", unit_scale: bool = False, initial: float = 0):
-    """A tqdm bar on stderr, or a silent one when ``enabled`` is False; ``set_postfix_str`` for the
-    run's own figures."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, unit=unit, unit_scale=unit_scale, disable=not enabled,
-                file=sys.stderr, dynamic_ncols=True, smoothing=0.1, mininterval=0.5)

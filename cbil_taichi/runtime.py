@@ -62,3 +62,17 @@ def _memoise_source_positions() -> None:
 
     get_pos_info._cbil_memoised = True
     ASTTransformerContext.get_pos_info = get_pos_info
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """torch's intra-op thread count set to ``n`` inside the block and restored after it, also on an error
+    (the count is process-wide: a change that leaks slows or changes every later torch call)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

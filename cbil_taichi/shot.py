@@ -142,7 +142,7 @@ def build_controller(settings: ShotSettings, task: TaskConfig, prior):
 
 
 def _scene(settings: ShotSettings):
-    from .video.reference import load_scene
+    from .video.scene import load_scene
 
     return load_scene(settings.scene)
 
@@ -241,6 +241,10 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     t0 = time.perf_counter()
     cache, controller = _simulate(settings, species, task, prior)
     t1 = time.perf_counter()
+    from .progress import progress_bar
+
+    bar = progress_bar(1 + (settings.preview is not None), unit="file", desc="export")
+    bar.set_postfix_str(out.name)
     if npz:
         from .exporters.points import write_point_cache
 
@@ -257,12 +261,16 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         from .exporters.usd import write_school_usd
 
         written = write_school_usd(out, cache, rig, animate_rig(rig, cache, species))
+    bar.update(1)
     if settings.preview is not None:
         from .exporters.preview import write_preview
 
+        bar.set_postfix_str(settings.preview.name)
         cage = shot_cage(settings, species)
         written.append(write_preview(settings.preview, cache, cage.half_extents, cage.shape == "cylinder",
                                      bottom_y=cage.bounds_y(species.kind)[0]))
+        bar.update(1)
+    bar.close()
     t2 = time.perf_counter()
     widened = shot_cage(settings, species)
     if settings.scene is None and settings.cage == CageConfig() and widened != shot_cage(
@@ -272,6 +280,9 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     behaviour = "free swimming" if task.name == "none" else task.name
     log(f"simulated {settings.fish} {species.name} {behaviour} for {settings.seconds:g} s "
         f"({cache.num_frames} frames at {cache.fps:g} fps, {controller.name} controller) in {t1 - t0:.1f} s")
+    if not npz:
+        log(f"plays at {cache.fps:g} fps, frames 0-{cache.num_frames - 1}: set the scene's frame rate to {cache.fps:g} "
+            f"before importing (docs/export.md)")
     for path in written:
         log(f"wrote {Path(path).resolve()}")
     log(f"exported in {t2 - t1:.1f} s")
@@ -472,8 +483,17 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     if builtin:
         controller = build_controller(settings, task, prior)
     extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
+    from .progress import progress_bar
+
+    bar = progress_bar(1, unit="step", desc="simulate")
+
+    def advanced(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
     cache = record(school, controller, settings.seconds, fps=settings.fps, preroll_seconds=settings.preroll,
-                   extra_points=extra)
+                   extra_points=extra, progress=advanced)
+    bar.close()
     if builtin:
         cache = _task_colors(cache, controller, task)
     return cache, controller

@@ -106,7 +106,7 @@ def simulate(scene, controller_name: str, envs: int, seconds: float, T: int, str
     from cbil_taichi.config import SimConfig
     from cbil_taichi.controllers.registry import rule_controller
     from cbil_taichi.sim.school import School
-    from cbil_taichi.video.reference import make_scene_renderer
+    from cbil_taichi.render.scene_renderer import make_scene_renderer
 
     school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=envs, seed=seed))
     school.reset(seed)
@@ -151,7 +151,8 @@ def main() -> None:
     from cbil_taichi.mvae.checkpoint import load_mvae
     from cbil_taichi.runtime import init_taichi
     from cbil_taichi.video.clips import ClipSet
-    from cbil_taichi.video.reference import load_scene, reference_windows
+    from cbil_taichi.video.scene import load_scene
+    from cbil_taichi.video.reference import reference_windows
 
     init_taichi()
     data = Path(args.data)

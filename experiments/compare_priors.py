@@ -59,7 +59,7 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out or ROOT / "runs" / f"compare_{args.scene}_{args.tag.replace(',', '+')}_{args.split}.json")
     sys.path.insert(0, str(ROOT))
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     scene = load_scene(args.scene)
     refs, split_flags = references(scene, args.split, Path(os.environ.get("CBIL_DATA", ROOT.parent / "shared" / "data")))

@@ -70,7 +70,7 @@ def rule_clips(scene, name: str, envs: int, seconds: float, seed: int = 0) -> np
     from cbil_taichi.report.compare_run import make_controller
     from cbil_taichi.report.run import film_school
     from cbil_taichi.sim.school import School
-    from cbil_taichi.video.reference import make_scene_renderer
+    from cbil_taichi.render.scene_renderer import make_scene_renderer
 
     school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=envs, seed=seed))
     school.reset(seed)
@@ -107,9 +107,9 @@ def main() -> None:
     global STEP
     STEP = args.frame_step
     sys.path.insert(0, str(ROOT))
-    from cbil_taichi.learn.imitation import load_frozen_mvae
+    from cbil_taichi.mvae.checkpoint import load_frozen_mvae
     from cbil_taichi.runtime import init_taichi
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     init_taichi()
     scene = load_scene("zebrafish_ring")

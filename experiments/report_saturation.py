@@ -83,14 +83,15 @@ def main() -> int:
 
     import torch
 
-    from cbil_taichi.learn.imitation import load_frozen_mvae
+    from cbil_taichi.mvae.checkpoint import load_frozen_mvae
     from cbil_taichi.learn.prior import load_prior
     from cbil_taichi.metrics import js_divergence
     from cbil_taichi.report.references import build_reference
     from cbil_taichi.report.run import (LEARNED, ReportSettings, Runner, find_prior, latent_row, make_controller,
                                         priors_dir)
     from cbil_taichi.runtime import init_taichi
-    from cbil_taichi.video.reference import draw_track_frames, load_scene
+    from cbil_taichi.video.reference import draw_track_frames
+    from cbil_taichi.video.scene import load_scene
 
     torch.set_num_threads(1)
     init_taichi()

@@ -33,7 +33,8 @@ def main() -> None:
 
     from cbil_taichi.runtime import init_taichi
     from cbil_taichi.video.clips import TEST, TRAIN, ClipSet
-    from cbil_taichi.video.reference import draw_tracks, load_scene
+    from cbil_taichi.video.reference import draw_tracks
+    from cbil_taichi.video.scene import load_scene
     from cbil_taichi.video.track_reference import load_track_reference
 
     init_taichi()

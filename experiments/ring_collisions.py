@@ -26,7 +26,7 @@ def main() -> None:
     from cbil_taichi.config import SimConfig
     from cbil_taichi.report.compare_run import make_controller
     from cbil_taichi.sim.school import WALL_MARGIN_BL, School
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     import dataclasses
 

@@ -30,7 +30,7 @@ def main() -> None:
     from cbil_taichi.report.compare_run import make_controller
     from cbil_taichi.report.run import film_school
     from cbil_taichi.sim.school import School
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
     from cbil_taichi.video.track_reference import load_track_reference
     from cbil_taichi.video.tracks import Tracks
 

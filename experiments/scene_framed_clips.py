@@ -36,7 +36,8 @@ def scene_clips(scene, recording: Path, frames: tuple[int, int], sim_clips: int,
     from cbil_taichi.report.run import film_school
     from cbil_taichi.sim.school import School
     from cbil_taichi.video.clips import TEST, TRAIN, ClipSet
-    from cbil_taichi.video.reference import make_scene_renderer, reference_windows
+    from cbil_taichi.render.scene_renderer import make_scene_renderer
+    from cbil_taichi.video.reference import reference_windows
 
     a, b = frames
     ref = reference_windows(recording, scene, T=10, stride=stride, max_frames=b)
@@ -89,7 +90,7 @@ def main() -> int:
 
     from cbil_taichi.runtime import init_taichi
     from cbil_taichi.video.clips import TEST, TRAIN, ClipSet
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     init_taichi()
     sets = [ClipSet.load(args.base)]

@@ -42,11 +42,13 @@ def main() -> None:
 
     init_taichi()
     from cbil_taichi.render.tracks import render_tracks
+    from cbil_taichi.render import scene_renderer as sr
     from cbil_taichi.video import reference as ref
+    from cbil_taichi.video.scene import load_scene
     from cbil_taichi.video.tracks import load_tracks
 
     data = Path(args.data)
-    scene = ref.load_scene(args.scene)
+    scene = load_scene(args.scene)
     video = ref.reference_windows(data / "test_B.avi", scene).frames
     cv = centroid(video)
     track_file = data / "test_trajectories_idtrackerai.npy"
@@ -67,10 +69,10 @@ def main() -> None:
         rows.append((name, ref.reference_windows(track_file, s, fps=VIDEO_FPS).frames))
     # the scene's look, fish centred on the tracked point instead of their silhouette centroid
     tracks = load_tracks(track_file, fps=VIDEO_FPS)
-    renderer = ref.make_scene_renderer(scene, 32, 8)
+    renderer = sr.make_scene_renderer(scene, 32, 8)
     rows.append(("scene look, no centroid shift",
                  render_tracks(scene.px_to_world(tracks.positions + 0.5), tracks.fps,
-                               tracks.body_length * scene.metres_per_px, camera=ref.scene_camera(scene),
+                               tracks.body_length * scene.metres_per_px, camera=sr.scene_camera(scene),
                                renderer=renderer)))
     print(f"{'variant':>46} | fg ratio | IoU   | centroid diff mean (du, dv) | median |d|")
     for name, frames in rows:

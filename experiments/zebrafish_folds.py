@@ -43,10 +43,12 @@ def main() -> int:
             return 2
         priors[name] = Path(path)
 
-    from cbil_taichi.learn.imitation import load_frozen_mvae
+    from cbil_taichi.mvae.checkpoint import load_frozen_mvae
     from cbil_taichi.metrics import js_divergence
     from cbil_taichi.runtime import init_taichi
-    from cbil_taichi.video.reference import load_scene, reference_windows, symmetric_copies
+    from cbil_taichi.video.scene import load_scene
+    from cbil_taichi.video.reference import reference_windows
+    from cbil_taichi.video.symmetry import symmetric_copies
 
     init_taichi()
     t0 = time.perf_counter()

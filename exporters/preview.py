@@ -1,8 +1,8 @@
 """Quick looks at a shot without a DCC, drawn with OpenCV: top and side views with trails.
 
 * ``.png`` (:func:`write_preview_png`): the last frame, each fish's trail over the last 2 s;
-* ``.mp4`` (:func:`write_preview_video`): every frame of the shot at its fps (mp4v codec), each
-  fish with a short trail (0.5 s), readable by ``cv2.VideoCapture`` and ordinary players.
+* ``.mp4`` (:func:`write_preview_video`): every frame of the shot at its fps, H.264 (exporters/video.py),
+  each fish with its trail over the last 2 s drawn under it, and a frame and time counter.
 """
 
 import os
@@ -41,25 +41,26 @@ def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[f
 
 
 def write_preview_video(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
-                        cylinder: bool = True, trail_seconds: float = 0.5, size: int = 480,
+                        cylinder: bool = True, trail_seconds: float = 2.0, size: int = 480,
                         bottom_y: float | None = None) -> Path:
-    """Every frame of ``cache`` as an mp4 (mp4v) at the cache's fps, ``2 * size`` x ``size`` pixels,
-    top view left and side view right, each fish with its trail over the last ``trail_seconds``;
-    written atomically."""
+    """Every frame of ``cache`` as an H.264 .mp4 at the cache's fps, ``2 * size`` x ``size`` pixels, top view
+    left and side view right, each fish over its trail of the last ``trail_seconds``, with a frame and time
+    counter; written atomically. Where no encoder runs, PNG frames in ``<stem>_frames/`` instead, with a line
+    on standard error saying why."""
+    import sys
+
+    from .video import write_video
+
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise UserError(f"preview {path}: use a .mp4 file name")
     painter = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y)
-    with atomic_path(path) as tmp:
-        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(cache.fps), (2 * size, size))
-        if not writer.isOpened():
-            raise UserError(f"could not write the preview {path}: OpenCV has no mp4v encoder here; use a .png")
-        try:
-            for t in range(cache.num_frames):
-                writer.write(painter.draw(t))
-        finally:
-            writer.release()
-    return path
+    frames = (painter.draw(t, counter=True) for t in range(cache.num_frames))
+    result = write_video(path, frames, cache.fps, (2 * size, size))
+    if result.fallback_reason:
+        print(f"preview: {result.fallback_reason}; wrote PNG frames to {result.path} instead of {path}",
+              file=sys.stderr)
+    return result.path
 
 
 class _Painter:
@@ -100,9 +101,13 @@ class _Painter:
             cv2.putText(canvas, label, (x0 + 10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (60, 60, 60), 1, cv2.LINE_AA)
         return canvas
 
-    def draw(self, t: int) -> np.ndarray:
+    def draw(self, t: int, counter: bool = False) -> np.ndarray:
         cache = self.cache
         canvas = self.background.copy()
+        if counter:
+            text = f"frame {t} / {cache.num_frames - 1}   {t / cache.fps:6.2f} s"
+            cv2.putText(canvas, text, (2 * self.size - 250, self.size - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        (60, 60, 60), 1, cv2.LINE_AA)
         pos = cache.positions[max(0, t + 1 - self.trail): t + 1]
         fwd = quat_to_matrix(cache.orientations[t])[:, 0, :]  # body +X in the world
         for ua, va, half_u, half_v, x0, vsign in self.views:

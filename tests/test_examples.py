@@ -82,7 +82,7 @@ def test_zebrafish_tank_prior_keeps_off_the_walls_where_nothing_clamps():
     from cbil_taichi.learn.prior import load_prior
     from cbil_taichi.shot import shipped_prior
     from cbil_taichi.sim.school import School
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     scene = load_scene("zebrafish_tank")
     school = School(scene.species_config, scene.cage, SimConfig(num_agents=8, num_envs=4, seed=0, mode="training"))

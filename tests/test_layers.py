@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
-    {"(package)", "errors", "precision", "runtime", "priors", "scenes", "species"},
+    {"(package)", "errors", "precision", "progress", "runtime", "priors", "scenes", "species"},
     {"atomic", "metrics", "cli_support"},
     {"cache", "rundir", "weights"},
     {"rigs"},

@@ -85,7 +85,8 @@ def test_bad_shapes_are_refused():
 
 
 def test_reference_transitions_carry_the_motion_of_their_clips(tmp_path, monkeypatch):
-    from cbil_taichi.learn.imitation import load_frozen_mvae, split_track_transitions
+    from cbil_taichi.learn.imitation import split_track_transitions
+    from cbil_taichi.mvae.checkpoint import load_frozen_mvae
     from test_track_reference import scene, write_tracks
 
     monkeypatch.setenv("CBIL_CACHE_DIR", str(tmp_path / "cache"))
@@ -106,7 +107,7 @@ def test_reference_transitions_carry_the_motion_of_their_clips(tmp_path, monkeyp
 def test_motion_features_need_track_references_of_a_split_scene():
     from cbil_taichi.errors import UserError
     from cbil_taichi.learn.imitation import build_imitation
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     with pytest.raises(UserError, match="needs track references"):
         build_imitation("cbil", ["test_B.avi"], load_scene("zebrafish_tank"), 2, 8, style_input="latents+motion")

@@ -11,8 +11,9 @@ from cbil_taichi.errors import UserError
 from cbil_taichi.render import PinholeCamera, SilhouetteRenderer, TopDownCamera
 from cbil_taichi.render.supersample import SupersampledRenderer
 from cbil_taichi.sim.orientation import quat_from_angles_np
-from cbil_taichi.video.reference import (ReferenceScene, builtin_scenes, load_scene, make_scene_renderer,
-                                         reference_clips, reference_windows, scene_camera, silhouette_centroid_bl)
+from cbil_taichi.video.scene import ReferenceScene, builtin_scenes, load_scene
+from cbil_taichi.render.scene_renderer import make_scene_renderer, scene_camera, silhouette_centroid_bl
+from cbil_taichi.video.reference import reference_clips, reference_windows
 from cbil_taichi.video.segment import resize_keep_aspect
 
 VIDEO_FPS = 28.07  # test_B.avi; its trajectory file says 28
@@ -299,7 +300,8 @@ def test_bad_references(tmp_path, scene):
 def test_symmetric_copies_map_the_square_tank_onto_itself():
     """The zebrafish tank is square: its 8 symmetries (flips and quarter turns about the tank's centre)
     move a fish pixel to 8 different places and leave the tank's box where it is."""
-    from cbil_taichi.video.reference import load_scene, symmetric_copies
+    from cbil_taichi.video.scene import load_scene
+    from cbil_taichi.video.symmetry import symmetric_copies
 
     scene = load_scene("zebrafish_tank")
     assert scene.symmetry == "d4"
@@ -317,3 +319,12 @@ def test_symmetric_copies_map_the_square_tank_onto_itself():
     assert len(symmetric_copies(clip, dataclasses.replace(scene, symmetry="none"))) == 1
     with pytest.raises(ValueError, match="symmetry"):
         dataclasses.replace(scene, symmetry="spin")
+
+
+def test_builtin_scenes_are_scenes_not_the_reports_tables():
+    from cbil_taichi.video.scene import REPORT_TABLES, builtin_scenes, load_scene
+
+    names = builtin_scenes()
+    assert "zebrafish_ring" in names and not set(REPORT_TABLES) & set(names)
+    for name in names:
+        assert load_scene(name).name == name

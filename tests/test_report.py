@@ -178,7 +178,7 @@ def test_latent_js_jackknife():
 
 def test_reference_helpers():
     from cbil_taichi.report.references import copy_parities, grouping_index, load_references, signed_rotation
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     parities = copy_parities(load_scene("tuna_sea_cage"))
     assert parities[0] == 1 and sorted(parities.tolist()) == [-1] * 4 + [1] * 4
@@ -219,7 +219,7 @@ def test_evaluate_in_matches_evaluate():
 def test_held_out_entries_parse_and_bad_entries_are_one_line():
     from cbil_taichi.errors import UserError
     from cbil_taichi.report.held_out import load_held_out
-    from cbil_taichi.video.reference import load_scene
+    from cbil_taichi.video.scene import load_scene
 
     entries = load_held_out()
     assert {"circling_ring", "free_swimming_open_tank"} <= set(entries)
@@ -274,3 +274,21 @@ def test_held_out_ring_entry_quick(tmp_path):
     assert float(rows["zeros"]["js_mean6"]) > float(rows["cbil"]["js_mean6"])
     md = (out / "report.md").read_text()
     assert "real fish, each file against the others" in md and "mean of 6, cbil below every rule" in md
+
+
+def test_the_report_restores_the_thread_count_after_an_error(tmp_path, monkeypatch):
+    import torch
+
+    from cbil_taichi.report import run as report_run
+
+    seen = {}
+
+    def fails(*args, **kwargs):
+        seen["threads"] = torch.get_num_threads()
+        raise RuntimeError("a row failed")
+
+    monkeypatch.setattr(report_run, "_measure_and_write", fails)
+    before = torch.get_num_threads()
+    with pytest.raises(RuntimeError, match="a row failed"):
+        report_run.run_report(tmp_path, [], report_run.ReportSettings.quick(), None, tmp_path)
+    assert seen["threads"] == 1 and torch.get_num_threads() == before

@@ -2,7 +2,8 @@
 
 import csv
 
-from cbil_taichi.rundir import CheckpointTimer, CsvLog, progress_bar
+from cbil_taichi.progress import progress_bar
+from cbil_taichi.rundir import CheckpointTimer, CsvLog
 
 
 def _rows(path):

@@ -39,7 +39,11 @@ def test_npz_out_is_a_readable_point_cache(shot):
     assert not list(shot.glob("*.usd*"))  # no USD, no rig asset beside a point cache
 
 
-def test_mp4_preview_is_readable_by_opencv(shot):
+def test_mp4_preview_is_h264_with_a_counter_and_readable_by_opencv(shot):
+    import imageio_ffmpeg
+
+    meta = next(imageio_ffmpeg.read_frames(str(shot / "s.mp4")))
+    assert meta["codec"] == "h264" and meta["fps"] == pytest.approx(24)  # what browsers and players open
     video = cv2.VideoCapture(str(shot / "s.mp4"))
     assert video.isOpened()
     assert int(video.get(cv2.CAP_PROP_FRAME_WIDTH)) == 960 and int(video.get(cv2.CAP_PROP_FRAME_HEIGHT)) == 480
@@ -52,6 +56,21 @@ def test_mp4_preview_is_readable_by_opencv(shot):
         frames.append(frame)
     assert len(frames) == 24 and frames[0].shape == (480, 960, 3)
     assert np.abs(frames[-1].astype(int) - frames[0]).max() > 50  # the fish move
+    corner = (slice(440, 480), slice(700, 960))  # the frame and time counter changes every frame
+    assert all(np.abs(a[corner].astype(int) - b[corner]).max() > 50 for a, b in zip(frames[:3], frames[1:4]))
+
+
+def test_a_preview_without_an_encoder_is_png_frames_said_in_one_line(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from cbil_taichi.exporters import video
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import fails: no encoder
+    frames = [np.full((4, 6, 3), k, np.uint8) for k in range(3)]
+    result = video.write_video(tmp_path / "v.mp4", frames, 24.0, (6, 4))
+    assert result.path == tmp_path / "v_frames" and result.fallback_reason
+    assert sorted(p.name for p in result.path.iterdir()) == ["frame_00000.png", "frame_00001.png", "frame_00002.png"]
+    assert not (tmp_path / "v.mp4").exists() and not list(tmp_path.glob("*.partial"))
 
 
 def run_example(argv: list[str]) -> int:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cbil_taichi.errors import UserError
-from cbil_taichi.video.reference import scene_from_mapping
+from cbil_taichi.video.scene import scene_from_mapping
 from cbil_taichi.video.track_reference import check_training_files, load_track_reference, parse_block
 
 
@@ -61,7 +61,7 @@ def test_held_out_files_never_reach_training(tmp_path):
 
 
 def test_latent_cache_hits_and_misses(tmp_path, monkeypatch):
-    from cbil_taichi.learn.imitation import load_frozen_mvae
+    from cbil_taichi.mvae.checkpoint import load_frozen_mvae
     from cbil_taichi.learn.track_transitions import cache_dir, piece_transitions
 
     monkeypatch.setenv("CBIL_CACHE_DIR", str(tmp_path / "cache"))

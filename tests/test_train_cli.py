@@ -1,6 +1,7 @@
 """`cbil train` and `cbil evaluate` as a user runs them: a tiny run end to end, resume, bad input."""
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -282,3 +283,25 @@ def test_a_residual_prior_starts_as_its_base_rule_and_runs_it_in_the_controller(
                  str(out / "prior.npz"), "--residual-on", "rules", *TINY]) == 2
     assert "drop --residual-on" in capsys.readouterr().err
     assert not (tmp_path / "ft2").exists()
+
+
+def test_the_python_api_trains_the_same_prior_as_cbil_train(tiny_run, tmp_path):
+    """Trainer driven from Python with the configuration of the tiny `cbil train` run writes the same prior:
+    the same .npz bytes and the same .json but for the wall-clock fields."""
+    from cbil_taichi.config import default_cage, load_species
+    from cbil_taichi.learn.trainer import RunConfig, Trainer
+
+    cli_meta = json.loads((tiny_run / "prior.json").read_text())
+    species = load_species("tuna")
+    run = RunConfig(task="circling", species="tuna", envs=2, fish=8)
+    cli_run = json.loads((tiny_run / "run.json").read_text())["run"]
+    assert json.loads(json.dumps(dataclasses.asdict(run))) == cli_run  # the CLI's configuration is this one
+    trainer = Trainer(run, tmp_path / "api", species, default_cage(species), checkpoint_seconds=0,
+                      command=cli_meta["training_command"])
+    trainer.start(resume=False)
+    trainer.train(2048, progress=False)
+    path = trainer.export_prior(tmp_path / "api" / "prior.npz", trainer.evaluate(1.0), 1.0)
+    assert path.read_bytes() == (tiny_run / "prior.npz").read_bytes()
+    api_meta = json.loads(path.with_suffix(".json").read_text())
+    clock = ("training_seconds", "created")
+    assert {k: v for k, v in api_meta.items() if k not in clock} == {k: v for k, v in cli_meta.items() if k not in clock}

@@ -105,7 +105,7 @@ def _scene_options(args):
         if args.scene_rules or args.speeds != "1":
             raise UserError("--speeds and --scene-rules draw in a scene: give --scene too")
         return None
-    from ..video.reference import load_scene
+    from ..video.scene import load_scene
     from ..video.track_reference import check_training_files
 
     scene = load_scene(args.scene)
@@ -154,7 +154,7 @@ def scene_clipsets(scene, tracks, speeds, frames: int, stride: int, rule_seconds
         from ..report.compare_run import make_controller
         from ..report.run import film_school
         from ..sim.school import School
-        from ..video.reference import make_scene_renderer
+        from ..render.scene_renderer import make_scene_renderer
 
         envs = 5
         school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=envs, seed=seed,

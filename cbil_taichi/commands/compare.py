@@ -2,7 +2,6 @@
 
 import json
 import math
-import sys
 from pathlib import Path
 
 from ..cli_support import non_negative_int, positive_int
@@ -39,7 +38,6 @@ def add_arguments(parser) -> None:
                              "score with one the priors were not trained on")
     parser.add_argument("--no-latents", action="store_true", help="collective statistics only (faster)")
     parser.add_argument("--json", default=None, metavar="OUT.json", help="also write the table as JSON")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _controller_names(text: str) -> list[str]:
@@ -94,7 +92,7 @@ def run(args) -> int:
 
         out = prepare_output(args.json, (".json",), "--json")
     from ..learn.prior import load_prior, shipped_prior_path
-    from ..video.reference import load_scene
+    from ..video.scene import load_scene
 
     scene = load_scene(args.scene)
     species = scene.species_config
@@ -126,11 +124,11 @@ def run(args) -> int:
 
     init_taichi()
     from ..report.compare_run import compare_scene
-    from ..rundir import progress_bar
+    from ..progress import progress_bar
 
     mvaes, mvae_names = [], []
     if not args.no_latents:
-        from ..learn.imitation import load_frozen_mvae
+        from ..mvae.checkpoint import load_frozen_mvae
 
         for path in args.mvae or [None]:
             model, resolved = load_frozen_mvae(path)
@@ -140,7 +138,7 @@ def run(args) -> int:
             mvaes.append(model)
             mvae_names.append(Path(resolved).stem)
     rows = [n for n in names if n not in PRIOR_METHODS]
-    bar = progress_bar(len(rows) + len(variants) + len(priors) + 2, enabled=not args.quiet and sys.stderr.isatty(),
+    bar = progress_bar(len(rows) + len(variants) + len(priors) + 2, enabled=not args.quiet,
                        unit="row")
     table = compare_scene(scene, pieces, rows, priors, fish=args.fish or scene.fish, seconds=args.seconds,
                           schools=args.schools, seed=args.seed, bootstrap=args.bootstrap, mvaes=mvaes,

@@ -24,7 +24,6 @@ def add_arguments(parser) -> None:
                         help="folder of the priors to compare (default the shipped cbil_taichi/priors)")
     parser.add_argument("--mvae", default=None, help="the MVAE that encodes the clips (default the shipped one)")
     parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _out_dir(text: str) -> Path:

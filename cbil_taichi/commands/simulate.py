@@ -61,9 +61,15 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
         add_cage_arguments(parser)
     parser.add_argument("--preview", default=None,
                         help="also write a top and side view with trails: .png (last frame) or .mp4 (the shot)")
+    from ..progress import add_progress_arguments
+
+    add_progress_arguments(parser)
 
 
 def run(args) -> int:
+    from ..progress import mode_from_args, set_mode
+
+    set_mode(mode_from_args(args))
     cage = None
     if hasattr(args, "cage"):  # the scene examples film their scene's tank and take no cage options
         from ..config import default_cage, load_species

@@ -97,14 +97,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="CPU threads for Taichi and torch (default: all cores; 1 is far faster when "
                              "another job shares the cores, as spinning thread pools then stall)")
-
-
-def _rounded(x):
-    return None if x is None else round(float(x), 4)
 
 
 def run(args) -> int:
@@ -141,8 +136,6 @@ def run(args) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    from ..config import CageConfig
-    from ..learn.prior import export_prior
     from ..learn.trainer import RunConfig, Trainer
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
@@ -163,53 +156,8 @@ def run(args) -> int:
     trainer = Trainer(run, Path(args.out), species, cage, checkpoint_seconds=args.checkpoint_seconds, command=command)
     trainer.start(resume=args.resume)
     row = trainer.train(args.steps, progress=not args.quiet)
-    from ..env.evaluation import evaluate_prior_object
-
-    result = {"task_return": None, "collisions_per_fish_minute": None}
-    if args.eval_seconds > 0:
-        result = evaluate_prior_object(trainer.ppo, trainer.eval_task, species, episodes=2, seed=args.seed + 1,
-                                       base=trainer.base, cage=cage, fish=fish, seconds=args.eval_seconds)
-    meta = {"task": args.task, "species": species.name, "obs_layout": OBS_LAYOUT,
-            "obs_layout_version": OBS_LAYOUT_VERSION, "obs_wall_scale": trainer.env.observer.wall_scale,
-            "training_command": command,
-            "steps": int(trainer.ppo.global_step), "final_task_return": _rounded(result["task_return"]),
-            "final_collisions_per_fish_minute": _rounded(result["collisions_per_fish_minute"]),
-            "final_eval_seconds": args.eval_seconds,
-            "direction": args.direction if args.task == "circling" else None,
-            "training_seconds": round(trainer.elapsed, 1), "envs": args.envs, "fish": args.fish,
-            "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": train_task}
-    if args.action_std is not None:
-        meta["initial_action_std"] = args.action_std
-    meta["bio_weight"] = args.bio_weight
-    meta["method"] = args.method
-    if cage != CageConfig():
-        import dataclasses
-
-        meta["cage"] = dataclasses.asdict(cage)
-    if trainer.imitation is not None:
-        meta["imitation"] = {**trainer.imitation.summary(), "scene": args.scene, "style_weight": args.style_weight}
-        if scene is not None and (scene.train or scene.validation or scene.test):
-            meta["imitation"]["splits"] = {"train": list(scene.train), "validation": list(scene.validation),
-                                           "test": list(scene.test)}
-    meta["episode_seconds"] = args.episode_seconds
-    from ..learn.curves import read_training_curve
-
-    # the curve travels with the prior: the report's task-return figure needs no run folder
-    meta["training_curve"] = read_training_curve(Path(args.out) / "log.csv")
-    if residual_on is not None:
-        meta["residual_on"] = {"controller": residual_on, "params": residual_params}
-    if args.init_prior is not None:
-        meta["fine_tuned_from"] = {k: start.metadata.get(k) for k in
-                                   ("training_command", "steps", "training_seconds", "npz_sha256",
-                                    "fine_tuned_from")}
-    if args.init_controller is not None:
-        meta["cloned_from"] = {"controller": args.init_controller, "teacher_params": teacher_params,
-                               "clone_steps": args.clone_steps}
-    if teacher is not None:
-        meta["imitated_teacher"] = {"controller": teacher, "teacher_params": teacher_params,
-                                    "teacher_coef": args.teacher_coef,
-                                    "teacher_loss": args.teacher_loss or "mse"}
-    out = export_prior(Path(args.out) / "prior.npz", trainer.ppo, None, meta)
+    result = trainer.evaluate(args.eval_seconds)
+    out = trainer.export_prior(Path(args.out) / "prior.npz", result, args.eval_seconds)
     from ..learn.curves import plot_training_log
 
     keys = ("reward",) if args.task == "none" else ("task_return", "reward")
@@ -224,7 +172,7 @@ def run(args) -> int:
     print(f"wrote {out.resolve()}")
     print(f"wrote {curve.resolve()}")
     if args.export is not None:
-        exported = export_prior(args.export, trainer.ppo, None, meta)
+        exported = trainer.export_prior(args.export, result, args.eval_seconds)
         print(f"wrote {Path(exported).resolve()}")
     return 0
 
@@ -250,7 +198,7 @@ def _imitation_arguments(args):
         raise UserError(f"--method {args.method} imitates reference videos: pass --reference VIDEO_OR_TRACKS")
     elif args.scene is None:
         raise UserError(f"--method {args.method} needs --scene (the recording's framing), e.g. --scene zebrafish_tank")
-    from ..video.reference import load_scene
+    from ..video.scene import load_scene
 
     scene = load_scene(args.scene)
     for ref in args.reference:

@@ -33,7 +33,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--augment", action="store_true",
                         help="train on random symmetries of the clips (mirror; real top-down clips also turned "
                              "by 90-degree steps): more real data, less overfitting on longer runs")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def parse_config(text):

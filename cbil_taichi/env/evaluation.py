@@ -128,8 +128,6 @@ COLLISION_KINDS = ("side wall", "surface", "bottom", "fish")
 def collision_kinds(school, agents) -> list[str]:
     """What each agent of ``agents`` hit, from where it is, for agents whose episode just ended (before they
     respawn): 'side wall' (a ring's inner wall included), 'surface', 'bottom' or, inside every margin, 'fish'."""
-    import numpy as np
-
     from ..sim.school import WALL_MARGIN_BL
 
     cage = school.cage  # the geometry: top and bottom where the species' kind puts them

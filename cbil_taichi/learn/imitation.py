@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..mvae.checkpoint import default_mvae_path, load_frozen_mvae
 from ..video.track_reference import file_sha256
 from .clustering import ImplicitStateClusters
 from .discriminator import DiscriminatorConfig, DiscriminatorLearner
@@ -37,30 +38,12 @@ STYLE_INPUTS = ("latents", "latents+motion")
 (learn/motion_features.py: the latents carry no speed)."""
 
 
-def default_mvae_path() -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("cbil_taichi.priors").joinpath("mvae.npz")))
-
-
-def load_frozen_mvae(path: str | Path | None):
-    """The MVAE (eval mode, no gradients) and its path; UserError for a missing or broken file."""
-    from ..mvae.checkpoint import load_mvae
-
-    path = Path(path) if path is not None else default_mvae_path()
-    if not path.is_file():
-        raise UserError(f"--mvae {path} does not exist; pass a model written by `cbil train-mvae`")
-    model, _ = load_mvae(path)
-    for p in model.parameters():
-        p.requires_grad_(False)
-    return model, path
-
-
 def reference_transitions(path: str | Path, scene, mvae, split: int | None = None) -> tuple[np.ndarray, dict]:
     """Transitions (z_t, z_t+T) [P, 2 * latent] of one reference in ``scene`` (``split``: TRAIN, TEST
     or None for both) and a JSON description of its time blocks."""
     from ..video.clips import TEST, TRAIN
-    from ..video.reference import reference_windows, symmetric_copies
+    from ..video.reference import reference_windows
+    from ..video.symmetry import symmetric_copies
 
     t = mvae.config.clip_shape[0]
     windows = reference_windows(path, scene, T=t, stride=1, clip_shape=tuple(mvae.config.clip_shape))
@@ -174,7 +157,7 @@ def build_imitation(method: str, references: list[str], scene, num_envs: int, ag
     if not references:
         raise UserError(f"--method {method} learns from reference videos: pass --reference VIDEO_OR_TRACKS")
     from ..video.clips import TRAIN
-    from ..video.reference import make_scene_renderer
+    from ..render.scene_renderer import make_scene_renderer
 
     from ..video.reference import TRACK_SUFFIXES
 

@@ -282,15 +282,14 @@ class Prior:
         # One torch thread per slice of rows instead of torch's threads on every op: no barrier per
         # op (on a busy machine each one waits for a descheduled thread) and no OpenMP thread left
         # spinning into the next Taichi kernel; from THREADED_BELOW rows the bits are the same.
-        torch.set_num_threads(1)
-        try:
+        from ..runtime import torch_threads
+
+        with torch_threads(1):
             jobs = [_pool(parts - 1).submit(self._rows, k, x, y, b, bounds[k], bounds[k + 1], mode, clip, True)
                     for k in range(1, parts)]
             self._rows(0, x, y, b, bounds[0], bounds[1], mode, clip)
             for job in jobs:
                 job.result()
-        finally:
-            torch.set_num_threads(threads)
         return out
 
     def _rows(self, slot, x, y, b, lo, hi, mode, clip, helper: bool = False) -> None:

@@ -61,7 +61,8 @@ def clip_pairs(num_frames: int, t: int, stride: int) -> tuple[np.ndarray, np.nda
 
 def encode_piece(piece, scene, mvae, stride: int = DEFAULT_STRIDE) -> np.ndarray:
     """Transitions [P * copies, 2 * latent] of one piece (no cache)."""
-    from ..video.reference import draw_tracks, symmetric_copies
+    from ..video.reference import draw_tracks
+    from ..video.symmetry import symmetric_copies
 
     t = int(mvae.config.clip_shape[0])
     tracks = piece.tracks.resample(TARGET_FPS)

@@ -26,7 +26,8 @@ from ..atomic import atomic_path
 from ..config import CageConfig, SpeciesConfig, TaskConfig
 from ..env.vec_env import HEADING_SPREAD_DEG, W_BIO, SchoolEnv
 from ..errors import UserError
-from ..rundir import CheckpointTimer, CsvLog, progress_bar
+from ..progress import progress_bar
+from ..rundir import CheckpointTimer, CsvLog
 from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 from ..weights import read_weights, write_weights
 from .ppo import PPO, PPOConfig, load_checkpoint, rollout, save_checkpoint
@@ -126,7 +127,7 @@ class Trainer:
         self.task = dataclasses.replace(self.eval_task, **run.train_task)
         self.imitation = None
         if run.method != "task":
-            from ..video.reference import load_scene
+            from ..video.scene import load_scene
             from .imitation import build_imitation
 
             saved = None
@@ -291,6 +292,71 @@ class Trainer:
         self.elapsed = time.perf_counter() - started
         self.save_checkpoint(self.elapsed)
         return row
+
+    # ------------------------------------------------------------------ the prior
+    def evaluate(self, seconds: float = 20.0) -> dict:
+        """The final evaluation of the policy: `cbil evaluate`'s task return and collisions (2 episodes, seed
+        + 1); ``seconds`` 0 skips it (both figures None)."""
+        from ..env.evaluation import evaluate_prior_object
+
+        if seconds <= 0:
+            return {"task_return": None, "collisions_per_fish_minute": None}
+        return evaluate_prior_object(self.ppo, self.eval_task, self.species, episodes=2, seed=self.run.seed + 1,
+                                     base=self.base, cage=self.cage, fish=self.run.fish, seconds=seconds)
+
+    def prior_metadata(self, evaluation: dict, eval_seconds: float) -> dict:
+        """The prior's .json fields: what was trained, how, on what, and its final evaluation."""
+        from .curves import read_training_curve
+
+        run = self.run
+        rounded = lambda x: None if x is None else round(float(x), 4)  # noqa: E731
+        meta = {"task": run.task, "species": self.species.name, "obs_layout": OBS_LAYOUT,
+                "obs_layout_version": OBS_LAYOUT_VERSION, "obs_wall_scale": self.env.observer.wall_scale,
+                "training_command": self.command, "steps": int(self.ppo.global_step),
+                "final_task_return": rounded(evaluation["task_return"]),
+                "final_collisions_per_fish_minute": rounded(evaluation["collisions_per_fish_minute"]),
+                "final_eval_seconds": eval_seconds, "direction": run.direction if run.task == "circling" else None,
+                "training_seconds": round(self.elapsed, 1), "envs": run.envs, "fish": run.fish,
+                "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": dict(run.train_task)}
+        if run.action_std is not None:
+            meta["initial_action_std"] = run.action_std
+        meta["bio_weight"] = run.bio_weight
+        meta["method"] = run.method
+        if self.cage != CageConfig():
+            meta["cage"] = dataclasses.asdict(self.cage)
+        if self.imitation is not None:
+            from ..video.scene import load_scene
+
+            scene = load_scene(run.scene)
+            meta["imitation"] = {**self.imitation.summary(), "scene": run.scene, "style_weight": run.style_weight}
+            if scene.train or scene.validation or scene.test:
+                meta["imitation"]["splits"] = {"train": list(scene.train), "validation": list(scene.validation),
+                                               "test": list(scene.test)}
+        meta["episode_seconds"] = run.episode_seconds
+        # the curve travels with the prior: the report's task-return figure needs no run folder
+        meta["training_curve"] = read_training_curve(self.log_path)
+        if run.residual_on is not None:
+            meta["residual_on"] = {"controller": run.residual_on, "params": dict(run.residual_params)}
+        if run.init_prior is not None:
+            from .prior import load_prior
+
+            start = load_prior(run.init_prior).metadata
+            meta["fine_tuned_from"] = {k: start.get(k) for k in ("training_command", "steps", "training_seconds",
+                                                                 "npz_sha256", "fine_tuned_from")}
+        if run.init_controller is not None:
+            meta["cloned_from"] = {"controller": run.init_controller, "teacher_params": dict(run.teacher_params),
+                                   "clone_steps": run.clone_steps}
+        if run.teacher is not None:
+            meta["imitated_teacher"] = {"controller": run.teacher, "teacher_params": dict(run.teacher_params),
+                                        "teacher_coef": self.ppo.cfg.teacher_coef,
+                                        "teacher_loss": run.ppo.get("teacher_loss") or "mse"}
+        return meta
+
+    def export_prior(self, path: str | Path, evaluation: dict, eval_seconds: float) -> Path:
+        """Write the trained policy as a motion prior (``path`` .npz and its .json; learn/prior.py)."""
+        from .prior import export_prior
+
+        return export_prior(path, self.ppo, None, self.prior_metadata(evaluation, eval_seconds))
 
     def save_checkpoint(self, seconds: float) -> None:
         states = {} if self.imitation is None else {"discriminator": self.imitation.learner.state_dict()}

@@ -133,3 +133,22 @@ def load_mvae(path: str | os.PathLike, expect: MVAEConfig | None = None) -> tupl
     load_state(model, arrays, npz_path)
     model.eval()
     return model, meta
+
+
+def default_mvae_path() -> Path:
+    """The shipped MVAE (cbil_taichi/priors/mvae.npz)."""
+    from importlib import resources
+
+    return Path(str(resources.files("cbil_taichi.priors").joinpath("mvae.npz")))
+
+
+def load_frozen_mvae(path: str | os.PathLike | None):
+    """The MVAE at ``path`` (None: the shipped one) in eval mode with no gradients, and its path; UserError for a
+    missing or broken file."""
+    path = Path(path) if path is not None else default_mvae_path()
+    if not path.is_file():
+        raise UserError(f"--mvae {path} does not exist; pass a model written by `cbil train-mvae`")
+    model, _ = load_mvae(path)
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model, path

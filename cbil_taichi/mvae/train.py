@@ -41,7 +41,8 @@ import torch
 
 from ..errors import UserError
 from ..precision import resolve
-from ..rundir import CheckpointTimer, CsvLog, progress_bar
+from ..progress import progress_bar
+from ..rundir import CheckpointTimer, CsvLog
 from ..video.clips import TEST, TRAIN, ClipSet
 from ..weights import generator_state, set_generator_state, weight_paths
 from . import checkpoint as ckpt

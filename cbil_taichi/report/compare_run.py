@@ -102,7 +102,7 @@ def film_controllers(scene, names, priors, fish: int, seconds: float, schools: i
     controller), recorded at ``fps``; with ``mvaes``, also per MVAE the latents of the schools filmed in the
     scene's framing (name -> Latents). ``variants``: row name -> (rule controller, parameter overrides)."""
     from ..sim.school import School
-    from ..video.reference import make_scene_renderer
+    from ..render.scene_renderer import make_scene_renderer
     from ..video.tracks import Tracks
     from .compare import Latents
     from .run import film_school

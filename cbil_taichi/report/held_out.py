@@ -104,7 +104,7 @@ def held_out_rows(spec: HeldOutSpec, data: Path | None, priors: Path, mvae, sett
     """The report's rows of one held-out entry and a summary of its reference (UserError when the data
     folder or a file is missing)."""
     from ..learn.prior import load_prior
-    from ..video.reference import load_scene
+    from ..video.scene import load_scene
     from .compare_run import compare_scene
     from .run import LEARNED, find_prior
 

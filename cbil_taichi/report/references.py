@@ -219,7 +219,7 @@ def write_segment(spec: ReferenceSpec, data: Path, out: Path) -> Path:
 def copy_parities(scene) -> np.ndarray:
     """+1 / -1 for each of ``symmetric_copies(clips, scene)``: whether it keeps or mirrors the sense of
     rotation (found by mapping three marked pixels about the tank's centre)."""
-    from ..video.reference import symmetric_copies
+    from ..video.symmetry import symmetric_copies
 
     u0, v0, u1, v1 = scene.tank_image_box
     cu, cv = int(0.5 * (u0 + u1)), int(0.5 * (v0 + v1))
@@ -276,7 +276,8 @@ def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1, scen
     (positions in metres of the scene's world)."""
     from ..metrics import collective_statistics
     from ..video.clips import TEST, TRAIN
-    from ..video.reference import load_scene, symmetric_copies
+    from ..video.scene import load_scene
+    from ..video.symmetry import symmetric_copies
     from ..video.windows import TARGET_FPS, resample_indices, split_windows
 
     scene = load_scene(spec.scene) if scene is None else scene
@@ -325,7 +326,7 @@ def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1, scen
 def main(argv=None) -> int:
     import argparse
 
-    from ..video.reference import load_scene
+    from ..video.scene import load_scene
 
     ap = argparse.ArgumentParser(description="order parameters of the reference recordings over sliding windows")
     ap.add_argument("--data", default=None, help=f"folder of the recordings (default ${DATA_ENV})")

@@ -185,7 +185,7 @@ class Runner:
     def __init__(self, spec, scene, mvae, settings: ReportSettings):
         from ..config import SimConfig
         from ..sim.school import School
-        from ..video.reference import make_scene_renderer
+        from ..render.scene_renderer import make_scene_renderer
 
         self.spec, self.scene, self.mvae, self.s = spec, scene, mvae, settings
         self.fish = scene.fish if settings.max_fish is None else min(scene.fish, settings.max_fish)
@@ -345,28 +345,23 @@ def run_report(out: Path, entries: list, settings: ReportSettings, data: Path | 
     """Measure every method on every entry and on every ``held_out`` entry (report/held_out.py) and write
     report.md, report.csv, report.json and the PNGs into ``out`` (which must exist and be writable); returns
     the results."""
-    import torch
     from threadpoolctl import threadpool_limits
+
+    from ..runtime import torch_threads
 
     # one thread for torch and the BLAS / OpenMP pools while the report runs: the batches here are small,
     # and spinning worker threads cost far more than they give on a busy 2-core machine
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with threadpool_limits(1):
-            return _measure_and_write(out, entries, settings, data, priors, mvae_path, progress, root, log,
-                                      command, held_out)
-    finally:
-        torch.set_num_threads(threads)
+    with torch_threads(1), threadpool_limits(1):
+        return _measure_and_write(out, entries, settings, data, priors, mvae_path, progress, root, log, command,
+                                  held_out)
 
 
 def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress, root, log, command,
                        held_out) -> dict:
     import time
 
-    from tqdm import tqdm
-
-    from ..learn.imitation import load_frozen_mvae
+    from ..mvae.checkpoint import load_frozen_mvae
+    from ..progress import progress_bar
     from ..learn.prior import load_prior
     from ..runtime import init_taichi
     from . import figures
@@ -379,7 +374,7 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
     from .held_out import RULE_ROWS, held_out_rows
 
     jobs = sum(len(METHODS) + 1 for _ in entries) + len(held_out) * (len(LEARNED) + len(RULE_ROWS) + 2)
-    bar = tqdm(total=jobs, desc="cbil report", unit="run", disable=not progress, dynamic_ncols=True)
+    bar = progress_bar(jobs, progress, unit="run", desc="cbil report")
     for spec in entries:
         bar.set_postfix_str(f"{spec.name}: reference")
         try:
@@ -464,7 +459,7 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
 
 
 def _scene(spec):
-    from ..video.reference import load_scene
+    from ..video.scene import load_scene
 
     return load_scene(spec.scene)
 
