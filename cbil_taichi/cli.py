@@ -17,6 +17,8 @@ SUBCOMMANDS = {
     "evaluate": "evaluate",
     "report": "report",
     "compare": "compare",
+    "info": "info",
+    "blender-addon": "blender_addon",
 }
 
 

@@ -69,8 +69,26 @@ def prepare_output(out: str, extensions: Sequence[str], flag: str = "--out") -> 
     return path
 
 
+def _stop_on_terminate():
+    """Make SIGTERM (a Cancel from the Blender add-on, a job scheduler) unwind like Ctrl-C, so that every
+    temporary file is removed on the way out; returns the previous handler (None off the main thread)."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread: leave signals alone
+        return None
+
+
 def run_cli(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None) -> int:
-    """Run ``main``; a UserError becomes ``error: <message>`` on stderr and exit code 2."""
+    """Run ``main``; a UserError becomes ``error: <message>`` on stderr and exit code 2; Ctrl-C and SIGTERM
+    remove what was being written and exit with 130."""
+    import signal
+
+    previous = _stop_on_terminate()
     try:
         return main(argv) or 0
     except UserError as exc:
@@ -81,3 +99,6 @@ def run_cli(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | N
     except KeyboardInterrupt:
         print("error: interrupted; nothing was written", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)

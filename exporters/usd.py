@@ -411,6 +411,8 @@ def shot_layer(cache: "AnimationCache", fish_scope: str, point_width: float,
     layer.framesPerSecond = fps
     layer.startTimeCode = 0.0
     layer.endTimeCode = float(cache.num_frames - 1)
+    # what an importer (the Blender add-on, through `cbil info`) reads back about the shot
+    layer.customLayerData = {"cbil": {"species": str(cache.species), "fish": int(cache.num_agents)}}
     parent = layer.pseudoRoot
     prefixes = scope.GetPrefixes()
     for k, prefix in enumerate(prefixes):

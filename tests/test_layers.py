@@ -24,6 +24,7 @@ LAYERS = [
     {"shot"},
     {"report"},
     {"commands", "cli"},
+    {"blender_addon"},
 ]
 """Lowest first: a module may import its own package and the layers below its own."""
 RANK = {name: rank for rank, names in enumerate(LAYERS) for name in names}
