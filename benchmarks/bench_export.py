@@ -12,7 +12,7 @@ USD write (exporters/usd_instanced.py) are timed separately.
 --cli runs, one after the other in the same run, ``examples/tuna_circle.py --out big.usdc --fish BIG
 --seconds S --instancing`` and ``examples/tuna_circle.py --out small.usdc --fish SMALL --seconds S``
 (the learned prior, the default), each in a fresh interpreter under ``/usr/bin/time -v`` when it is
-there (peak RSS), and prints their wall times, the ratio (issue 15's target: the instanced shot in at
+there (peak RSS), and prints their wall times, the ratio (the target: the instanced shot in at
 most 3x the skeletal one), file sizes and how long usd-core takes to open each file and traverse its
 prims (a fresh interpreter each, so nothing is cached).
 

@@ -8,7 +8,7 @@ on circling, each direction. Episode k of a seed starts from the same layout for
 so the difference prior - controller is taken episode by episode; the table gives its mean over
 all episodes and the standard error of that mean (std / sqrt(n)): a difference within about two
 standard errors of 0 is a tie at this many episodes. The first rule object is the comparison
-baseline of the issue (`{}`: the default rule controller).
+baseline (`{}`: the default rule controller).
 
 For a residual prior it also prints the size of the learned correction (prior action - base
 action, per action component, over every fish and step of the first seed's episodes) beside the

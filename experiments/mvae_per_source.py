@@ -4,7 +4,7 @@
 
 Uses the training run's split (the clip set's test block) and the same baseline as the shipped
 metrics: every pixel's mean over the real training clips. Prints, per real source, the held-out
-clips' BCE, the baseline's BCE and their ratio (the issue's target is on all real clips together).
+clips' BCE, the baseline's BCE and their ratio (the MVAE's target is on all real clips together).
 """
 
 import argparse

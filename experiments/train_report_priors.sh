@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The `cbil train` runs that make every prior `cbil report` lists as "not trained" (issue 13 item 2).
+# The `cbil train` runs that make every prior `cbil report` lists as "not trained".
 #
 #   bash experiments/train_report_priors.sh            # all of them, one after the other (hours on 2 cores)
 #   bash experiments/train_report_priors.sh circling_amp alignment_cbil   # only these

@@ -486,24 +486,30 @@ def _build_shot_layer(cache: "AnimationCache", rig: "Rig", anim: Any, fish_scope
     points_specs = _define_extra_points(layer, root_path, scope, cache.extra_points, point_width)
 
     # --- time samples (inside one change block) ---------------------------------------------------------
+    # What does not change over the shot is written once, as the attribute's value, not 300 samples: the joints'
+    # translations and scales (the swim cycle only turns joints) and the extent, one box holding the fish at
+    # every frame (in its own rig space, so it stays small). About half of a skinned shot's samples.
     set_sample = layer.SetTimeSample
     with Sdf.ChangeBlock():
         for i, (p_tr, p_or, p_ext, p_atr, p_arot, p_asc, p_vel) in enumerate(fish_attrs):
             v_tr = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(positions[:, i]))
             v_vel = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(velocities[:, i]))
             v_or = Vt.QuatfArray.FromNumpy(np.ascontiguousarray(orients[:, i]))
-            ext_i = np.ascontiguousarray(extents[:, i])
-            atr_i = np.ascontiguousarray(translations[:, i])
             arot_i = np.ascontiguousarray(rotations[:, i])
-            asc_i = np.ascontiguousarray(scales[:, i])
+            box = np.stack([extents[:, i, 0].min(axis=0), extents[:, i, 1].max(axis=0)])
+            layer.GetAttributeAtPath(p_ext).default = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(box))
+            sampled = [(p_arot, arot_i, Vt.QuatfArray)]
+            for path, values, kind in ((p_atr, translations[:, i], Vt.Vec3fArray), (p_asc, scales[:, i], Vt.Vec3hArray)):
+                if np.all(values == values[:1]):
+                    layer.GetAttributeAtPath(path).default = kind.FromNumpy(np.ascontiguousarray(values[0]))
+                else:
+                    sampled.append((path, np.ascontiguousarray(values), kind))
             for t, time in enumerate(times):
                 set_sample(p_tr, time, v_tr[t])
                 set_sample(p_or, time, v_or[t])
                 set_sample(p_vel, time, v_vel[t])
-                set_sample(p_ext, time, Vt.Vec3fArray.FromNumpy(ext_i[t]))
-                set_sample(p_atr, time, Vt.Vec3fArray.FromNumpy(atr_i[t]))
-                set_sample(p_arot, time, Vt.QuatfArray.FromNumpy(arot_i[t]))
-                set_sample(p_asc, time, Vt.Vec3hArray.FromNumpy(asc_i[t]))
+                for path, values, kind in sampled:
+                    set_sample(path, time, kind.FromNumpy(values[t]))
         _author_extra_points(set_sample, points_specs, times, point_width, fps)
     return layer
 

@@ -82,7 +82,8 @@ def test_stage_has_37_skinned_swimming_fish(shots):
         anim = skel_cache.GetSkelQuery(binding[0].GetSkeleton()).GetAnimQuery()
         prim = UsdSkel.Animation(anim.GetPrim())
         counts = {a: prim.GetPrim().GetAttribute(a).GetNumTimeSamples() for a in ("translations", "rotations", "scales")}
-        assert counts == {"translations": 90, "rotations": 90, "scales": 90}
+        assert counts == {"translations": 0, "rotations": 90, "scales": 0}  # the swim cycle turns joints only
+        assert len(prim.GetPrim().GetAttribute("translations").Get()) == len(prim.GetPrim().GetAttribute("rotations").Get(0))
 
 
 def test_usd_validation_reports_no_errors(shots):

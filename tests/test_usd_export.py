@@ -178,7 +178,7 @@ def test_one_skelroot_per_fish_with_animated_transform(exported, shot_inputs):
             np.testing.assert_allclose(m.Transform(Gf.Vec3d(0.5, 0, 0)), expected, atol=1e-5)
 
 
-def test_skel_animation_samples_every_frame(exported, shot_inputs):
+def test_skel_animation_samples_every_frame_of_the_rotations(exported, shot_inputs):
     _, rig, anim = shot_inputs
     stage = exported[2]
     frames = list(range(NUM_FRAMES))
@@ -194,8 +194,7 @@ def test_skel_animation_samples_every_frame(exported, shot_inputs):
         attrs = [skel_anim.GetTranslationsAttr(), skel_anim.GetRotationsAttr(), skel_anim.GetScalesAttr()]
         assert [a.GetTypeName() for a in attrs] == [Sdf.ValueTypeNames.Float3Array, Sdf.ValueTypeNames.QuatfArray,
                                                     Sdf.ValueTypeNames.Half3Array]
-        for a in attrs:
-            assert a.GetTimeSamples() == frames
+        assert attrs[1].GetTimeSamples() == frames  # translations and scales do not change: one value each
         t = NUM_FRAMES // 2
         rot = np.asarray(skel_anim.GetRotationsAttr().Get(t))  # Gf layout (x, y, z, w)
         np.testing.assert_allclose(rot[:, [3, 0, 1, 2]], anim.rotations[t, i], atol=1e-6)
@@ -221,7 +220,8 @@ def test_per_fish_primvars_and_extents(exported, shot_inputs):
         assert exact.GetInterpolation() == UsdGeom.Tokens.constant
         np.testing.assert_allclose(np.asarray(exact.Get()), cache.colors[i], atol=1e-6)
         np.testing.assert_allclose(np.asarray(mesh.GetExtentAttr().Get()), [rest_lo, rest_hi], atol=1e-6)
-        assert root.GetPrim().GetAttribute("extent").GetTimeSamples() == list(range(NUM_FRAMES))
+        # one box for the whole shot (it holds the skinned fish at every frame: the next test), not a sample a frame
+        assert root.GetPrim().GetAttribute("extent").GetTimeSamples() == []
         assert root.GetPrim().GetAttribute("userProperties:fishId").Get() == int(cache.ids[i])
 
 
@@ -293,6 +293,20 @@ def test_skinning_bends_the_tail_and_stays_in_extent(exported, shot_inputs):
             assert np.all(skinned[t] >= lo - 1e-5) and np.all(skinned[t] <= hi + 1e-5)
             # conservative, not absurd: within a body-length-scale margin of the true bounds
             assert np.all(lo >= skinned[t].min(axis=0) - 0.5) and np.all(hi <= skinned[t].max(axis=0) + 0.5)
+
+
+def test_only_what_changes_is_sampled(exported, shot_inputs):
+    """The swim cycle turns joints: their rotations are sampled per frame, their translations and scales are
+    one value each; the fish's transform and velocity are sampled."""
+    stage = exported[2]
+    root = skel_roots(stage)[0]
+    anim = stage.GetPrimAtPath(root.GetPath().AppendChild(usd_export.ANIMATION_NAME))
+    assert len(anim.GetAttribute("rotations").GetTimeSamples()) == NUM_FRAMES
+    for name in ("translations", "scales"):
+        attr = anim.GetAttribute(name)
+        assert attr.GetTimeSamples() == [] and len(attr.Get()) == len(attr.Get(NUM_FRAMES - 1)) > 0
+    for name in ("xformOp:translate", "xformOp:orient", "primvars:velocity"):
+        assert len(root.GetPrim().GetAttribute(name).GetTimeSamples()) == NUM_FRAMES
 
 
 def test_extra_points(exported, shot_inputs):
