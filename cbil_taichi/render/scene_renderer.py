@@ -84,23 +84,27 @@ def silhouette_centroid_bl(rig=None) -> float:
 
 
 class RendererPool:
-    """Scene renderers kept for reuse, one per look (species, resolution, supersampling, rig) and capacity:
-    a renderer's Taichi fields are never freed, so drawing many track files makes each renderer once. The
-    camera is set on every :meth:`get` (scenes of one look may frame their tanks differently)."""
+    """Renderers kept for reuse, one per look and capacity (a power of two, at least 8 agents): a renderer's
+    Taichi fields are never freed, so code that draws many recordings makes each renderer once. Its owner is
+    whoever holds the pool (:data:`cbil_taichi.video.reference.TRACK_RENDERERS`, render/tracks.py's)."""
 
-    def __init__(self, num_envs: int = 32):
-        self.num_envs = num_envs
+    def __init__(self):
         self._renderers: dict = {}
 
-    def get(self, scene, fish: int):
-        """A renderer of ``num_envs`` frames of at least ``fish`` fish (a power of two, at least 8) in ``scene``."""
+    def get(self, look, agents: int, make, camera):
+        """The renderer of ``look`` (any hashable description of how it draws) for at least ``agents`` agents,
+        made by ``make(capacity)`` the first time, with ``camera`` set."""
         cap = 8
-        while cap < fish:
+        while cap < agents:
             cap *= 2
-        key = (scene.species, scene.res, scene.supersample, scene.grow_px, scene.min_width_px,
-               tuple(sorted(scene.rig.items())), cap)
-        renderer = self._renderers.get(key)
+        renderer = self._renderers.get((look, cap))
         if renderer is None:
-            renderer = self._renderers[key] = make_scene_renderer(scene, self.num_envs, cap)
-        renderer.set_camera(scene_camera(scene))
+            renderer = self._renderers[(look, cap)] = make(cap)
+        renderer.set_camera(camera)
         return renderer
+
+    def for_scene(self, scene, agents: int, num_envs: int = 32):
+        """A renderer of ``num_envs`` frames in ``scene``'s look and framing (:func:`make_scene_renderer`)."""
+        look = (scene.species, scene.res, scene.supersample, scene.grow_px, scene.min_width_px,
+                tuple(sorted(scene.rig.items())), num_envs)
+        return self.get(look, agents, lambda cap: make_scene_renderer(scene, num_envs, cap), scene_camera(scene))

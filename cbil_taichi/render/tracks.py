@@ -22,8 +22,10 @@ import numpy as np
 from ..rigs.swim import SwimParams, swim_phase
 from ..sim.orientation import quat_from_angles_np
 from .cameras import TopDownCamera
+from .scene_renderer import RendererPool
 
-_RENDERERS: dict = {}
+TRACK_RENDERERS = RendererPool()
+"""The renderers :func:`render_tracks` draws with when given none (this module owns them)."""
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
@@ -134,16 +136,8 @@ def track_camera(positions, body_length, res: int = 64, margin_bl: float = 1.0,
 def _renderer(n: int, res: int, camera):
     from .silhouette import SilhouetteRenderer
 
-    cap = 8
-    while cap < n:
-        cap *= 2
-    key = (cap, res)
-    r = _RENDERERS.get(key)
-    if r is None:
-        r = _RENDERERS[key] = SilhouetteRenderer(64, cap, camera, width=res, height=res)
-    else:
-        r.set_camera(camera)
-    return r
+    return TRACK_RENDERERS.get(("silhouette", res), n,
+                               lambda cap: SilhouetteRenderer(64, cap, camera, width=res, height=res), camera)
 
 
 def render_tracks(positions, fps: float, body_length, camera=None, res: int = 64, smooth_s: float = 0.2,

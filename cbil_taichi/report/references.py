@@ -254,26 +254,28 @@ class Reference:
     copies: int
 
 
-_FRAMES: dict = {}
-
-
-def _drawn(spec: ReferenceSpec, data: Path, scene):
-    """The recording drawn in the scene up to the segment's end (kept for the next entry that shares it)."""
+def _drawn(spec: ReferenceSpec, data: Path, scene, drawn: dict | None):
+    """The recording drawn in the scene up to the segment's end; ``drawn`` (the caller's, one report run's)
+    keeps the last recording for the next entry that shares it."""
     from ..video.reference import draw_track_frames
 
     path = spec.path(data)
     key = (str(path.resolve()), scene, spec.fps)
-    got = _FRAMES.get(key)
+    got = None if drawn is None else drawn.get(key)
     if got is None or len(got[0]) < spec.frames[1]:
-        _FRAMES.clear()  # one recording at a time: a drawn 64 x 64 sequence is small, but not free
-        got = _FRAMES[key] = draw_track_frames(path, scene, fps=spec.fps, max_frames=spec.frames[1])
+        got = draw_track_frames(path, scene, fps=spec.fps, max_frames=spec.frames[1])
+        if drawn is not None:
+            drawn.clear()  # one recording at a time: a drawn 64 x 64 sequence is small, but not free
+            drawn[key] = got
     return got
 
 
-def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1, scene=None) -> Reference:
+def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1, scene=None,
+                    drawn: dict | None = None) -> Reference:
     """Draw the entry's segment in its scene (or in ``scene``, a ReferenceScene), split it, encode its
     clips (under the symmetries that suit the entry) and measure its held-out and training statistics
-    (positions in metres of the scene's world)."""
+    (positions in metres of the scene's world); ``drawn``: a dict the caller keeps across entries, so that
+    entries of one recording draw it once."""
     from ..metrics import collective_statistics
     from ..video.clips import TEST, TRAIN
     from ..video.scene import load_scene
@@ -283,7 +285,7 @@ def build_reference(spec: ReferenceSpec, data: Path, mvae, stride: int = 1, scen
     scene = load_scene(spec.scene) if scene is None else scene
     seg = load_segment(spec, data)
     a, _ = spec.frames
-    frames, rate = _drawn(spec, data, scene)
+    frames, rate = _drawn(spec, data, scene, drawn)
     frames = frames[a:spec.frames[1]]
     t = int(mvae.config.clip_shape[0])
     src = resample_indices(len(frames), rate, TARGET_FPS)

@@ -371,6 +371,7 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
     init_taichi()
     mvae, _ = load_frozen_mvae(mvae_path)
     rows, refs, skipped, latents, curves, ablations, clusters = [], {}, {}, {}, {}, {}, {}
+    drawn: dict = {}  # the recording drawn last, shared by the entries that cut it
     from .held_out import RULE_ROWS, held_out_rows
 
     jobs = sum(len(METHODS) + 1 for _ in entries) + len(held_out) * (len(LEARNED) + len(RULE_ROWS) + 2)
@@ -378,7 +379,7 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
     for spec in entries:
         bar.set_postfix_str(f"{spec.name}: reference")
         try:
-            ref = build_reference(spec, data, mvae, stride=settings.reference_stride)
+            ref = build_reference(spec, data, mvae, stride=settings.reference_stride, drawn=drawn)
         except UserError as exc:
             skipped[spec.name] = str(exc)
             log(f"skipped {spec.name}'s reference: {exc}")

@@ -157,7 +157,7 @@ def draw_tracks(tracks, scene: ReferenceScene, what: str = "tracks") -> np.ndarr
     else:
         positions = tracks.positions
         body = tracks.body_length if math.isfinite(tracks.body_length) else scene.species_config.body_length
-    renderer = TRACK_RENDERERS.get(scene, tracks.num_tracks)
+    renderer = TRACK_RENDERERS.for_scene(scene, tracks.num_tracks)
     poses = track_poses(positions, tracks.fps, body)
     # the tracked point is the blob's centroid; the renderer's fish position is the body centre
     head = quat_to_matrix(poses["quats"])[..., 0, :]  # the body +X axis in the world
