@@ -49,6 +49,10 @@ def test_resume_continues_without_duplicate_rows_from_a_run_started_before_newer
     saved = json.loads((run / "run.json").read_text())
     for key in ("bio_weight", "action_std"):
         del saved["run"][key]
+    # the layout before the start specification: separate init_prior, init_controller, residual_on fields
+    del saved["run"]["start"]
+    saved["run"].update(init_prior=None, init_prior_sha256=None, init_controller=None, clone_steps=600,
+                        residual_on=None, residual_params={})
     (run / "run.json").write_text(json.dumps(saved))
     assert main(["train", "--task", "circling", "--out", str(run), "--steps", "4096", "--resume", *TINY]) == 0
     assert [int(r["update"]) for r in rows(run / "log.csv")] == [1, 2, 3, 4]
@@ -136,11 +140,11 @@ def test_fine_tuning_starts_from_the_prior_and_checks_its_task(tiny_run, tmp_pat
     """--init-prior copies the prior's policy, so the run starts where the prior stands."""
     from cbil_taichi.config import load_species
     from cbil_taichi.learn.prior import load_prior
-    from cbil_taichi.learn.trainer import RunConfig, Trainer
+    from cbil_taichi.learn.trainer import RunConfig, Start, Trainer
 
     prior = load_prior(tiny_run / "prior.npz")
-    run = RunConfig(task="circling", species="tuna", envs=2, fish=8, init_prior=str(tiny_run / "prior.npz"),
-                    init_prior_sha256=prior.metadata["npz_sha256"])
+    run = RunConfig(task="circling", species="tuna", envs=2, fish=8,
+                    start=Start("prior", prior=str(tiny_run / "prior.npz"), prior_sha256=prior.metadata["npz_sha256"]))
     trainer = Trainer(run, tmp_path / "ft", load_species("tuna"))
     trainer.start(resume=False)
     obs = np.random.default_rng(0).normal(size=(32, prior.obs_dim)).astype(np.float32)
@@ -167,11 +171,11 @@ def test_action_std_bio_weight_and_episode_seconds_reach_the_run_and_the_prior(t
 
     from cbil_taichi.config import load_species
     from cbil_taichi.learn.prior import load_prior
-    from cbil_taichi.learn.trainer import RunConfig, Trainer
+    from cbil_taichi.learn.trainer import RunConfig, Start, Trainer
 
     prior = load_prior(tiny_run / "prior.npz")
-    run = RunConfig(task="circling", species="tuna", envs=2, fish=8, init_prior=str(tiny_run / "prior.npz"),
-                    init_prior_sha256=prior.metadata["npz_sha256"], action_std=0.2)
+    run = RunConfig(task="circling", species="tuna", envs=2, fish=8, action_std=0.2,
+                    start=Start("prior", prior=str(tiny_run / "prior.npz"), prior_sha256=prior.metadata["npz_sha256"]))
     trainer = Trainer(run, tmp_path / "ft", load_species("tuna"))
     trainer.start(resume=False)
     np.testing.assert_allclose(trainer.ppo.model.log_std.detach().exp().numpy(), 0.2, rtol=1e-6)
@@ -258,7 +262,8 @@ def test_a_residual_prior_starts_as_its_base_rule_and_runs_it_in_the_controller(
                  "--residual-params", json.dumps(params), *TINY]) == 0
     meta = json.loads((out / "prior.json").read_text())
     assert meta["residual_on"] == {"controller": "rules", "params": params}
-    assert json.loads((out / "run.json").read_text())["run"]["residual_on"] == "rules"
+    start = json.loads((out / "run.json").read_text())["run"]["start"]
+    assert start["kind"] == "residual" and start["controller"] == "rules" and start["params"] == params
 
     species = load_species("tuna")
     school = School(species, CageConfig(), SimConfig(num_agents=40, seed=3))
@@ -305,3 +310,15 @@ def test_the_python_api_trains_the_same_prior_as_cbil_train(tiny_run, tmp_path):
     api_meta = json.loads(path.with_suffix(".json").read_text())
     clock = ("training_seconds", "created")
     assert {k: v for k, v in api_meta.items() if k not in clock} == {k: v for k, v in cli_meta.items() if k not in clock}
+
+
+def test_a_start_names_what_it_needs():
+    from cbil_taichi.learn.trainer import Start
+
+    assert Start().residual_base() is None
+    assert Start("residual", controller="rules", params={"goal": 2}).residual_base() == ("rules", {"goal": 2})
+    assert Start("prior", prior="p.npz").residual_base() is None  # a plain prior fine-tuned
+    for bad in (dict(kind="warm"), dict(kind="prior"), dict(kind="clone"), dict(kind="scratch", controller="boids"),
+                dict(kind="residual", prior="p.npz", controller="rules")):
+        with pytest.raises(ValueError):
+            Start(**bad)

@@ -136,19 +136,26 @@ def run(args) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    from ..learn.trainer import RunConfig, Trainer
+    from ..learn.trainer import RunConfig, Start, Trainer
     from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSION
 
-    start, init_sha, teacher_params = _starting_point(args, species.name, OBS_LAYOUT, OBS_LAYOUT_VERSION)
-    residual_on, residual_params = _residual(args, start)
+    prior, init_sha, teacher_params = _starting_point(args, species.name, OBS_LAYOUT, OBS_LAYOUT_VERSION)
+    residual_on, residual_params = _residual(args, prior)
+    if prior is not None:  # a residual prior fine-tuned keeps its base
+        start = Start("prior", prior=args.init_prior, prior_sha256=init_sha, controller=residual_on,
+                      params=residual_params)
+    elif args.init_controller is not None:
+        start = Start("clone", controller=args.init_controller, params=teacher_params, clone_steps=args.clone_steps)
+    elif residual_on is not None:
+        start = Start("residual", controller=residual_on, params=residual_params)
+    else:
+        start = Start()
     ppo = _ppo_overrides(args)
     run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
-                    direction=args.direction, init_prior=args.init_prior, init_prior_sha256=init_sha,
-                    train_task=train_task, init_controller=args.init_controller,
-                    teacher_params=teacher_params, clone_steps=args.clone_steps, teacher=teacher,
+                    direction=args.direction, start=start, train_task=train_task, teacher=teacher,
+                    teacher_params=teacher_params if teacher else {},
                     action_std=args.action_std, bio_weight=args.bio_weight,
-                    episode_seconds=args.episode_seconds, residual_on=residual_on,
-                    residual_params=residual_params, method=args.method, references=tuple(references),
+                    episode_seconds=args.episode_seconds, method=args.method, references=tuple(references),
                     reference_sha256=tuple(_sha(r) for r in references),
                     scene=args.scene, mvae=args.mvae, disc=disc, style_weight=args.style_weight,
                     style_input=args.style_input)

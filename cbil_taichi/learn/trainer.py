@@ -49,6 +49,69 @@ LOG_FIELDS = ["update", "agent_steps", "seconds", "agent_steps_per_s", "reward",
               "collisions_per_agent_step"]
 
 
+START_KINDS = ("scratch", "prior", "clone", "residual")
+
+
+@dataclasses.dataclass(frozen=True)
+class Start:
+    """Where a run's policy starts (the Trainer's one branch point, :meth:`Trainer._start_policy`):
+
+    * ``scratch``: a fresh network;
+    * ``prior``: a motion prior's actor, log-std and observation normalisation (fine-tuning), ``prior`` its
+      file and ``prior_sha256`` its weights' hash (so --resume finds the same starting point); a residual
+      prior keeps its base, ``controller`` and ``params``;
+    * ``clone``: a behaviour-cloned copy of the rule controller ``controller`` ('rules' or 'boids') with
+      ``params`` (GoalRuleParams or BoidsParams overrides), from ``clone_steps`` environment steps of its data;
+    * ``residual``: the rule controller ``controller`` with ``params`` plus a learned correction that starts at
+      zero (PPOConfig.residual).
+    """
+
+    kind: str = "scratch"
+    prior: str | None = None
+    prior_sha256: str | None = None
+    controller: str | None = None
+    params: dict = dataclasses.field(default_factory=dict)
+    clone_steps: int = 600
+
+    def __post_init__(self):
+        if self.kind not in START_KINDS:
+            raise ValueError(f"start kind {self.kind!r}: choose one of {', '.join(START_KINDS)}")
+        if (self.kind == "prior") != (self.prior is not None):
+            raise ValueError("a 'prior' start names its prior, and only it does")
+        if self.kind in ("clone", "residual") and self.controller is None:
+            raise ValueError(f"a {self.kind!r} start names its rule controller")
+        if self.kind == "scratch" and (self.controller is not None or self.params):
+            raise ValueError("a 'scratch' start has no controller")
+
+    def residual_base(self) -> tuple[str, dict] | None:
+        """The rule controller a residual policy adds its correction to (a residual start, or a residual
+        prior fine-tuned), else None."""
+        if self.kind in ("residual", "prior") and self.controller is not None:
+            return self.controller, dict(self.params)
+        return None
+
+
+def _start_from_older_run(run: dict) -> dict:
+    """A run.json ``run`` written before :class:`Start` (separate init_prior, init_controller, residual_on
+    fields), in today's layout, so that such a run still resumes."""
+    if "start" in run or not any(k in run for k in ("init_prior", "init_controller", "residual_on")):
+        return run
+    run = dict(run)
+    prior, sha = run.pop("init_prior", None), run.pop("init_prior_sha256", None)
+    clone, steps = run.pop("init_controller", None), run.pop("clone_steps", 600)
+    base, base_params = run.pop("residual_on", None), run.pop("residual_params", {})
+    if prior is not None:
+        start = Start("prior", prior=prior, prior_sha256=sha, controller=base, params=base_params)
+    elif clone is not None:
+        start = Start("clone", controller=clone, params=run.get("teacher_params", {}), clone_steps=steps)
+    elif base is not None:
+        start = Start("residual", controller=base, params=base_params)
+    else:
+        start = Start()
+    run["start"] = json.loads(json.dumps(dataclasses.asdict(start)))
+    return run
+
+
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
     """One training run (everything --resume must find unchanged)."""
@@ -69,26 +132,15 @@ class RunConfig:
     """TaskConfig fields that differ while training only (feeding: food_per_env, feed_reach_bl:
     more and easier food makes the sparse feeding reward frequent enough to learn from);
     evaluation and the exported prior's task keep the defaults."""
-    init_prior: str | None = None
-    """Start from this motion prior's actor and normalisation (fine-tuning) instead of from scratch."""
-    init_prior_sha256: str | None = None
-    """The sha256 of that prior's weights, so --resume finds the same starting point."""
-    init_controller: str | None = None
-    """Start from a behaviour-cloned copy of this rule controller ('rules' or 'boids'; learn/clone.py)."""
-    teacher_params: dict = dataclasses.field(default_factory=dict)
-    """Overrides of the cloned controller's parameters (GoalRuleParams or BoidsParams fields)."""
-    clone_steps: int = 600
-    """Environment steps of teacher data for --init-controller (x envs x fish samples)."""
+    start: Start = dataclasses.field(default_factory=Start)
+    """Where the policy starts: scratch, a prior, a cloned rule controller, or a residual on one (:class:`Start`)."""
     teacher: str | None = None
     """The rule controller ('rules' or 'boids', with teacher_params) that PPOConfig.teacher_coef
     imitates: the cloned one, or any other while fine-tuning."""
+    teacher_params: dict = dataclasses.field(default_factory=dict)
+    """The teacher's parameter overrides (GoalRuleParams or BoidsParams fields)."""
     bio_weight: float = W_BIO
     """W_B of the training reward (the paper's 0.1; W_H stays 0.5). Evaluation scores r^H alone."""
-    residual_on: str | None = None
-    """Train a residual policy on this rule controller ('rules' or 'boids', with residual_params):
-    its action plus the network's output (PPOConfig.residual)."""
-    residual_params: dict = dataclasses.field(default_factory=dict)
-    """Overrides of that controller's parameters (GoalRuleParams or BoidsParams fields)."""
     method: str = "task"
     """'task' (bio + task rewards), 'amp' (+ the style reward of D, every transition weighing 1) or
     'cbil' (+ the style reward weighted by the implicit-state clusters); learn/imitation.py."""
@@ -143,7 +195,8 @@ class Trainer:
                              heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight,
                              style_reward=None if self.imitation is None else self.imitation.style,
                              style_weight=run.style_weight)
-        cfg = PPOConfig(**{**run.ppo, "residual": run.residual_on is not None})
+        base = run.start.residual_base()
+        cfg = PPOConfig(**{**run.ppo, "residual": base is not None})
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
         self.log_path = self.out / "log.csv"
         self.checkpoint_path = self.out / "checkpoint.npz"
@@ -151,10 +204,10 @@ class Trainer:
         self.elapsed = 0.0
         self.teacher = None
         self.base = None
-        if run.residual_on is not None:
+        if base is not None:
             from ..env.evaluation import controller_policy
 
-            self.base = controller_policy(run.residual_on, run.residual_params)
+            self.base = controller_policy(*base)
         if cfg.teacher_coef > 0:
             if run.teacher is None:
                 raise UserError("a teacher-imitation loss (--teacher-coef) needs a teacher: "
@@ -185,7 +238,7 @@ class Trainer:
                 # fields added to RunConfig since the run started take their defaults there
                 defaults = json.loads(json.dumps(dataclasses.asdict(RunConfig(task="", species=""))))
                 saved["run"] = {**{k: v for k, v in defaults.items() if k not in ("task", "species")},
-                                **saved["run"]}
+                                **_start_from_older_run(saved["run"])}
             diffs = [k for k in mine if saved.get(k) != mine[k]]
             if diffs:
                 raise UserError(f"--resume: the run in {self.out} differs in {', '.join(diffs)}; "
@@ -207,23 +260,7 @@ class Trainer:
                 raise UserError(f"{self.out} already holds a run; pass --resume to continue it or choose "
                                 "another --out")
             self.out.mkdir(parents=True, exist_ok=True)
-            if self.run.init_prior is not None:
-                self._warm_start()
-            elif self.run.init_controller is not None:
-                from .clone import clone_controller
-
-                report = clone_controller(self.env, self.ppo, self.run.init_controller, self.run.clone_steps,
-                                          self.run.seed, self.run.teacher_params)
-                with atomic_path(self.out / "clone.json") as tmp:
-                    tmp.write_text(json.dumps(report, indent=1))
-            std = self.run.action_std
-            if std is None and self.run.residual_on is not None and self.run.init_prior is None:
-                from .clone import CLONE_LOG_STD
-
-                std = math.exp(CLONE_LOG_STD)  # as after cloning: first rollouts behave like the base
-            if std is not None:
-                with torch.no_grad():
-                    self.ppo.model.log_std.fill_(math.log(std))
+            self._start_policy()
             if self.imitation is not None:
                 write_weights(self.out / "reference.npz", self.imitation.arrays(), {"method": self.run.method},
                               format=REFERENCE_FORMAT, version=1)
@@ -232,20 +269,43 @@ class Trainer:
             with atomic_path(meta_path) as tmp:
                 tmp.write_text(json.dumps(self._run_json(), indent=1))
 
+    def _start_policy(self) -> None:
+        """The one branch point of a run's start (:class:`Start`): load a prior, clone a rule controller, or
+        keep the fresh network (a residual's correction starts at zero); then the policy's std."""
+        start = self.run.start
+        if start.kind == "prior":
+            self._warm_start()
+        elif start.kind == "clone":
+            from .clone import clone_controller
+
+            report = clone_controller(self.env, self.ppo, start.controller, start.clone_steps, self.run.seed,
+                                      start.params)
+            with atomic_path(self.out / "clone.json") as tmp:
+                tmp.write_text(json.dumps(report, indent=1))
+        std = self.run.action_std
+        if std is None and start.kind == "residual":
+            from .clone import CLONE_LOG_STD
+
+            std = math.exp(CLONE_LOG_STD)  # as after cloning: first rollouts behave like the base
+        if std is not None:
+            with torch.no_grad():
+                self.ppo.model.log_std.fill_(math.log(std))
+
     def _warm_start(self) -> None:
         """Copy a motion prior's actor, log-std and observation normalisation into the learner."""
         from .prior import load_prior
 
-        prior = load_prior(self.run.init_prior)
+        start = self.run.start
+        prior = load_prior(start.prior)
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSION, self.species.name)
-        if prior.metadata["npz_sha256"] != self.run.init_prior_sha256:
-            raise UserError(f"--init-prior {self.run.init_prior} changed while the run was being set up; "
+        if prior.metadata["npz_sha256"] != start.prior_sha256:
+            raise UserError(f"--init-prior {start.prior} changed while the run was being set up; "
                             "start the run again")
         model = self.ppo.model
         layers = model.actor_linears()
         arrays = prior.actor_arrays()
         if [tuple(layer.weight.shape) for layer in layers] != [w.shape for w, _ in arrays]:
-            raise UserError(f"--init-prior {self.run.init_prior} has actor layers {prior.metadata['hidden']}, "
+            raise UserError(f"--init-prior {start.prior} has actor layers {prior.metadata['hidden']}, "
                             f"this run trains {list(model.hidden)}; start from scratch or match the sizes")
         with torch.no_grad():
             for layer, (w, b) in zip(layers, arrays):
@@ -268,8 +328,7 @@ class Trainer:
             t0 = time.perf_counter()
             obs = rollout(env, ppo, obs, self.teacher, self.base).clone()
             style_metrics = self.imitation.style.update() if self.imitation is not None else {}
-            warm_started = (self.run.init_prior is not None or self.run.init_controller is not None
-                            or self.run.residual_on is not None)
+            warm_started = self.run.start.kind != "scratch"
             warming_up = warm_started and ppo.num_updates < CRITIC_WARMUP_UPDATES
             metrics = ppo.update(value_only=warming_up)
             now = time.perf_counter()
@@ -335,17 +394,18 @@ class Trainer:
         meta["episode_seconds"] = run.episode_seconds
         # the curve travels with the prior: the report's task-return figure needs no run folder
         meta["training_curve"] = read_training_curve(self.log_path)
-        if run.residual_on is not None:
-            meta["residual_on"] = {"controller": run.residual_on, "params": dict(run.residual_params)}
-        if run.init_prior is not None:
+        base = run.start.residual_base()
+        if base is not None:
+            meta["residual_on"] = {"controller": base[0], "params": base[1]}
+        if run.start.kind == "prior":
             from .prior import load_prior
 
-            start = load_prior(run.init_prior).metadata
+            start = load_prior(run.start.prior).metadata
             meta["fine_tuned_from"] = {k: start.get(k) for k in ("training_command", "steps", "training_seconds",
                                                                  "npz_sha256", "fine_tuned_from")}
-        if run.init_controller is not None:
-            meta["cloned_from"] = {"controller": run.init_controller, "teacher_params": dict(run.teacher_params),
-                                   "clone_steps": run.clone_steps}
+        if run.start.kind == "clone":
+            meta["cloned_from"] = {"controller": run.start.controller, "teacher_params": dict(run.start.params),
+                                   "clone_steps": run.start.clone_steps}
         if run.teacher is not None:
             meta["imitated_teacher"] = {"controller": run.teacher, "teacher_params": dict(run.teacher_params),
                                         "teacher_coef": self.ppo.cfg.teacher_coef,
