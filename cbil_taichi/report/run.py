@@ -362,75 +362,24 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
 
     from ..mvae.checkpoint import load_frozen_mvae
     from ..progress import progress_bar
-    from ..learn.prior import load_prior
     from ..runtime import init_taichi
     from . import figures
-    from .references import build_reference
 
     t0 = time.perf_counter()
     init_taichi()
     mvae, _ = load_frozen_mvae(mvae_path)
-    rows, refs, skipped, latents, curves, ablations, clusters = [], {}, {}, {}, {}, {}, {}
     drawn: dict = {}  # the recording drawn last, shared by the entries that cut it
     from .held_out import RULE_ROWS, held_out_rows
 
     jobs = sum(len(METHODS) + 1 for _ in entries) + len(held_out) * (len(LEARNED) + len(RULE_ROWS) + 2)
     bar = progress_bar(jobs, progress, unit="run", desc="cbil report")
-    for spec in entries:
-        bar.set_postfix_str(f"{spec.name}: reference")
-        try:
-            ref = build_reference(spec, data, mvae, stride=settings.reference_stride, drawn=drawn)
-        except UserError as exc:
-            skipped[spec.name] = str(exc)
-            log(f"skipped {spec.name}'s reference: {exc}")
-            ref = None
-        bar.update(1)
-        refs[spec.name] = ref
-        runner = Runner(spec, ref.scene if ref else _scene(spec), mvae, settings)
-        latents[spec.name] = {}
-        ab_path, ab_label = find_ablation(priors, spec.prior)
-        ablations[spec.name] = ab_label
-        extra = (NOCLUST,) if ab_path is not None and ab_path.name.endswith("_noclust.npz") else ()
-        for method in METHODS + extra:
-            bar.set_postfix_str(f"{spec.name}: {method}")
-            row = {"entry": spec.name, "task": spec.task, "direction": spec.direction or "", "scene": spec.scene,
-                   "method": method, "prior": "", "status": "ok"}
-            prior = None
-            if method in LEARNED or method == NOCLUST:
-                path = ab_path if method == NOCLUST else find_prior(priors, spec.prior, method)
-                if path is None:
-                    row.update(status="not trained", prior=f"{spec.prior}_{method}.npz")
-                    rows.append(row)
-                    bar.update(1)
-                    continue
-                prior = load_prior(path)
-                row["prior"] = path.name
-                row["training_steps"] = int(prior.metadata.get("steps", 0))
-            factory = (lambda m=method, p=prior: make_controller(m, spec, p, settings.seed))
-            if ref is not None:
-                pos, clips = runner.rollout(factory)
-                z = mvae.encode(clips.astype(np.float32))
-                latents[spec.name][method] = z
-                row.update(latent_row(z, ref, np.repeat(np.arange(len(pos)), len(z) // len(pos))))
-                row.update(stats_row(pos, ref, runner.species))
-            else:
-                row["status"] = "no reference"
-            row["apd"], row["apd_std"] = runner.apd(factory)
-            tr = runner.task_return(method, prior)
-            if tr is not None:
-                row.update(task_return=tr["task_return"], task_return_std=tr["task_return_std"],
-                           collisions_per_fish_minute=tr["collisions_per_fish_minute"])
-            rows.append(row)
-            bar.update(1)
-        if ref is not None:
-            rows.append({"entry": spec.name, "task": spec.task, "direction": spec.direction or "",
-                         "scene": spec.scene, "method": REAL, "prior": "", "status": "ok", **real_row(ref)})
-        cbil = find_prior(priors, spec.prior, "cbil")
-        if cbil is not None:
-            meta = json.loads(cbil.with_suffix(".json").read_text())
-            clusters[spec.name] = (meta.get("imitation") or {}).get("clusters")
-        if spec.task != "none" and spec.prior not in curves:
-            curves[spec.prior] = {m: training_curve(find_prior(priors, spec.prior, m), root) for m in LEARNED}
+    results = [_measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log) for spec in entries]
+    rows = [row for r in results for row in r.rows]
+    skipped = {r.spec.name: r.skipped for r in results if r.skipped}
+    curves = {}
+    for r in results:
+        if r.curves is not None:
+            curves.setdefault(r.spec.prior, r.curves)
     held_summaries = {}
     for spec in held_out:
         bar.set_postfix_str(f"{spec.name}: held-out split")
@@ -443,6 +392,10 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
             log(f"skipped {spec.name}'s reference: {exc}")
         bar.update(done + len(LEARNED) + len(RULE_ROWS) + 2 - bar.n)  # rows of priors not shipped
     bar.close()
+    refs = {r.spec.name: r.ref for r in results}
+    latents = {r.spec.name: r.latents for r in results}
+    clusters = {r.spec.name: r.clusters for r in results if r.clusters is not None}
+    ablations = {r.spec.name: r.ablation for r in results}
 
     files = figures.write_figures(out, entries, refs, latents, curves, clusters, settings, log=log)
     result = {"command": command, "wall_s": time.perf_counter() - t0,
@@ -457,6 +410,88 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
     write_json(out / "report.json", result)
     write_markdown(out / "report.md", result, entries, held_out)
     return result
+
+
+@dataclasses.dataclass
+class EntryResult:
+    """What one entry of references.toml gave: its reference (None: skipped, with the reason), one row per
+    method and the real row, each method's latents, the clustering ablation's source, the cbil prior's clusters
+    and the task's training curves."""
+
+    spec: object
+    ref: object | None
+    skipped: str | None
+    rows: list
+    latents: dict
+    ablation: str
+    clusters: dict | None
+    curves: dict | None
+
+
+def _measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log) -> EntryResult:
+    from .references import build_reference
+
+    bar.set_postfix_str(f"{spec.name}: reference")
+    skipped = None
+    try:
+        ref = build_reference(spec, data, mvae, stride=settings.reference_stride, drawn=drawn)
+    except UserError as exc:
+        skipped, ref = str(exc), None
+        log(f"skipped {spec.name}'s reference: {exc}")
+    bar.update(1)
+    runner = Runner(spec, ref.scene if ref else _scene(spec), mvae, settings)
+    ab_path, ab_label = find_ablation(priors, spec.prior)
+    extra = (NOCLUST,) if ab_path is not None and ab_path.name.endswith("_noclust.npz") else ()
+    rows, latents = [], {}
+    for method in METHODS + extra:
+        bar.set_postfix_str(f"{spec.name}: {method}")
+        path = ab_path if method == NOCLUST else find_prior(priors, spec.prior, method) if method in LEARNED else None
+        rows.append(method_row(spec, method, path, runner, ref, mvae, settings, latents))
+        bar.update(1)
+    if ref is not None:
+        rows.append({**_row_head(spec, REAL), **real_row(ref)})
+    cbil = find_prior(priors, spec.prior, "cbil")
+    clusters = None
+    if cbil is not None:
+        clusters = (json.loads(cbil.with_suffix(".json").read_text()).get("imitation") or {}).get("clusters")
+    curves = None if spec.task == "none" else {m: training_curve(find_prior(priors, spec.prior, m), root)
+                                               for m in LEARNED}
+    return EntryResult(spec, ref, skipped, rows, latents, ab_label, clusters, curves)
+
+
+def _row_head(spec, method: str) -> dict:
+    return {"entry": spec.name, "task": spec.task, "direction": spec.direction or "", "scene": spec.scene,
+            "method": method, "prior": "", "status": "ok"}
+
+
+def method_row(spec, method: str, prior_path, runner, ref, mvae, settings, latents: dict) -> dict:
+    """The report's one row of (entry, method): the learned method's prior (``prior_path``; None: "not
+    trained") or the rule controller, filmed against the entry's reference (None: "no reference"), its APD
+    and, for a task, its return; the method's latents go into ``latents``."""
+    from ..learn.prior import load_prior
+
+    row = _row_head(spec, method)
+    prior = None
+    if method in LEARNED or method == NOCLUST:
+        if prior_path is None:
+            return {**row, "status": "not trained", "prior": f"{spec.prior}_{method}.npz"}
+        prior = load_prior(prior_path)
+        row.update(prior=prior_path.name, training_steps=int(prior.metadata.get("steps", 0)))
+    factory = (lambda m=method, p=prior: make_controller(m, spec, p, settings.seed))
+    if ref is not None:
+        pos, clips = runner.rollout(factory)
+        z = mvae.encode(clips.astype(np.float32))
+        latents[method] = z
+        row.update(latent_row(z, ref, np.repeat(np.arange(len(pos)), len(z) // len(pos))))
+        row.update(stats_row(pos, ref, runner.species))
+    else:
+        row["status"] = "no reference"
+    row["apd"], row["apd_std"] = runner.apd(factory)
+    tr = runner.task_return(method, prior)
+    if tr is not None:
+        row.update(task_return=tr["task_return"], task_return_std=tr["task_return_std"],
+                   collisions_per_fish_minute=tr["collisions_per_fish_minute"])
+    return row
 
 
 def _scene(spec):
