@@ -4,6 +4,7 @@ instanced 10,000-fish shot against the 1,000-fish skeletal shot through the exam
     python benchmarks/bench_export.py [--fish 1000] [--frames 300]
     python benchmarks/bench_export.py --cli [--big 10000] [--small 1000] [--seconds 10]
     python benchmarks/bench_export.py --sweep 100 300 1000 [--frames 300] [--blender BPY_VENV_PYTHON]
+        [--forms skeletal,instanced]
 
 Without --cli the shot is simulated first (rule-based circling, in a cage scaled to keep the paper cage's
 density of about 100 tuna); the swim cycle (joint rotations), the skeletal USD write and the instanced
@@ -98,10 +99,10 @@ def circling_cache(fish: int, frames: int, fps: float = 30.0):
         phase_offsets=rng.uniform(0, 2 * np.pi, fish).astype(np.float32), fps=fps, species="tuna")
 
 
-def sweep(counts: list[int], frames: int, blender: str | None) -> None:
-    """Skeletal against instanced export of the synthetic school at each count: write time, size, the
-    time usd-core takes to open the file and traverse it and, with ``blender`` (a bpy venv's python),
-    Blender's import time and the time of one frame change after it."""
+def sweep(counts: list[int], frames: int, blender: str | None, forms=("skeletal", "instanced")) -> None:
+    """Skeletal against instanced export of the synthetic school at each count (``forms``: which of the
+    two): write time, size, the time usd-core takes to open the file and traverse it and, with ``blender``
+    (a bpy venv's python), Blender's import time and the time of one frame change after it."""
     from cbil_taichi.config import load_species
     from cbil_taichi.exporters.usd import write_school_usd
     from cbil_taichi.exporters.usd_instanced import write_school_instanced_usd
@@ -117,7 +118,7 @@ def sweep(counts: list[int], frames: int, blender: str | None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for fish in counts:
             cache = circling_cache(fish, frames)
-            for name in ("skeletal", "instanced"):
+            for name in forms:
                 out = Path(tmp) / f"{name}{fish}.usdc"
                 t0 = time.perf_counter()
                 if name == "skeletal":
@@ -192,9 +193,10 @@ def main() -> None:
                     help="skeletal against instanced export of a synthetic school at these counts (--frames long)")
     ap.add_argument("--blender", default=None, metavar="PYTHON",
                     help="--sweep: also time Blender's import with this bpy venv's python")
+    ap.add_argument("--forms", default="skeletal,instanced", help="--sweep: which forms, comma-separated")
     args = ap.parse_args()
     if args.sweep:
-        sweep(args.sweep, args.frames, args.blender)
+        sweep(args.sweep, args.frames, args.blender, tuple(f for f in args.forms.split(",") if f))
     elif args.cli:
         cli_comparison(args.big, args.small, args.seconds)
     else:

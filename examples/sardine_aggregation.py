@@ -1,6 +1,6 @@
 """A school of 500 sardines aggregating (the paper's aggregation task and gallery), driven by the learned prior.
 
-    python examples/sardine_aggregation.py --out sardines.usda [--fish 500] [--seconds 10] [--seed 0]
+    python examples/sardine_aggregation.py --out sardines.usdc [--fish 500] [--seconds 10] [--seed 0]
                                            [--controller learned|rules|boids]
 
 Every sardine gets its own size, colour and tail-beat phase from the seed.
