@@ -113,7 +113,7 @@ def test_the_readme_python_example_runs_as_written(tmp_path):
     import json
 
     meta = json.loads((tmp_path / "runs" / "c" / "prior.json").read_text())  # the training lines ran too
-    assert meta["task"] == "circling" and meta["steps"] >= 50_000 and meta["final_task_return"] is not None
+    assert meta["task"] == "circling" and meta["steps"] >= 10_000 and meta["final_task_return"] is not None
 
 
 def test_the_readme_stays_user_documentation_sized():

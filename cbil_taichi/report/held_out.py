@@ -14,14 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
-from importlib import resources
 from pathlib import Path
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 from ..errors import UserError
 
@@ -70,12 +63,9 @@ class HeldOutSpec:
 
 def load_held_out(text: str | None = None) -> dict[str, HeldOutSpec]:
     """The entries of held_out.toml (or of ``text``), in file order."""
-    if text is None:
-        text = resources.files("cbil_taichi.scenes").joinpath("held_out.toml").read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"held_out.toml is not valid TOML ({exc}); fix the syntax") from exc
+    from .references import load_table
+
+    data = load_table("held_out.toml", text)
     fields = {f.name for f in dataclasses.fields(HeldOutSpec)} - {"name", "task", "direction"}
     out = {}
     for name, row in data.items():

@@ -92,14 +92,19 @@ class ReferenceSpec:
         return TaskConfig(name=self.task, **({"direction": self.direction} if self.direction else {}))
 
 
+def load_table(file_name: str, text: str | None = None) -> dict:
+    """One of the report's TOML tables beside the scenes (``file_name`` in cbil_taichi/scenes, or ``text``)."""
+    if text is None:
+        text = resources.files("cbil_taichi.scenes").joinpath(file_name).read_text()
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{file_name} is not valid TOML ({exc}); fix the syntax") from exc
+
+
 def load_references(text: str | None = None) -> dict[str, ReferenceSpec]:
     """The entries of references.toml (or of ``text``), in file order."""
-    if text is None:
-        text = resources.files("cbil_taichi.scenes").joinpath("references.toml").read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"references.toml is not valid TOML ({exc}); fix the syntax") from exc
+    data = load_table("references.toml", text)
     fields = {f.name for f in dataclasses.fields(ReferenceSpec)} - {"name"}
     out = {}
     for name, row in data.items():
