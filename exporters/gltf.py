@@ -137,7 +137,7 @@ def school_gltf(cache: "AnimationCache", rig: "Rig", swim: Any) -> tuple[dict, b
     from cbil_taichi.rigs import shading
 
     attributes = _mesh_attributes(b, rig)
-    vertex_colors = shading.fish_vertex_colors(shading.countershade_weights(rig), cache.colors)  # [N, V, 3]
+    vertex_colors = shading.rig_vertex_colors(rig, cache.colors)  # [N, V, 3]: countershading and stripes
     color_acc = b.add_series(_rgba16(vertex_colors), "VEC4", _ARRAY_BUFFER, normalized=True)
     indices = _indices(b, rig.faces)
     ibm = b.add(_inverse_bind(rig), "MAT4")

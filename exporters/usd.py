@@ -60,7 +60,7 @@ from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 from cbil_taichi.rigs.skinning import quat_to_matrix
 
-from .usd_material import LOOKS_NAME, bind_material, countershade_weights, define_fish_material, fish_vertex_colors
+from .usd_material import LOOKS_NAME, bind_material, define_fish_material, rig_vertex_colors
 
 if TYPE_CHECKING:  # the rig modules are only needed for type hints; the exporter reads plain attributes
     from cbil_taichi.cache import AnimationCache
@@ -440,7 +440,7 @@ def _build_shot_layer(cache: "AnimationCache", rig: "Rig", anim: Any, fish_scope
     rotations = _wxyz_to_gf(anim.rotations)
     scales = np.asarray(anim.scales, np.float16)
     extents = _skinned_extents(rig, anim)
-    vertex_colors = fish_vertex_colors(countershade_weights(rig), colors)  # [N, V, 3]
+    vertex_colors = rig_vertex_colors(rig, colors)  # [N, V, 3]: countershading and stripes
     velocities = finite_difference_velocities(positions, fps)
     joints = Vt.TokenArray(list(rig.joint_names))
     rig_root = _identifier(rig.name)

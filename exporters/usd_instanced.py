@@ -59,7 +59,7 @@ from cbil_taichi.rigs.swim import SwimParams, segment_angles, swim_phase, yaw_qu
 from .usd import (_attr, _author_extra_points, _check_folder, _check_rig, _define_extra_points, _export,
                   _extent, _format_for, _identifier, _prim, _species_material, _wxyz_to_gf,
                   finite_difference_velocities, shot_layer)
-from .usd_material import bind_material, countershade_weights, fish_vertex_colors
+from .usd_material import bind_material, rig_vertex_colors
 
 if TYPE_CHECKING:
     from cbil_taichi.cache import AnimationCache
@@ -243,8 +243,7 @@ def _build_layer(cache: "AnimationCache", rig: "Rig", swim: SwimParams, params: 
         raise ValueError("AnimationCache.ids must be unique and non-negative")
 
     index, phases, levels, palette = prototype_indices(cache, swim, params)
-    weights = countershade_weights(rig)
-    palette_colors = fish_vertex_colors(weights, palette)  # [C, V, 3]
+    palette_colors = rig_vertex_colors(rig, palette)  # [C, V, 3]
     faces = np.ascontiguousarray(rig.faces, np.int32)
     counts = Vt.IntArray.FromNumpy(np.full(faces.shape[0], 3, np.int32))
     indices = Vt.IntArray.FromNumpy(faces.reshape(-1))

@@ -24,9 +24,9 @@ from typing import Sequence
 
 from pxr import Gf, Sdf
 
-from cbil_taichi.rigs.shading import METALLIC, ROUGHNESS, countershade_weights, fish_vertex_colors
+from cbil_taichi.rigs.shading import METALLIC, ROUGHNESS, countershade_weights, fish_vertex_colors, rig_vertex_colors
 
-__all__ = ["COLOR_PRIMVAR", "LOOKS_NAME", "countershade_weights", "fish_vertex_colors", "define_fish_material",
+__all__ = ["COLOR_PRIMVAR", "LOOKS_NAME", "countershade_weights", "fish_vertex_colors", "rig_vertex_colors", "define_fish_material",
            "bind_material"]
 
 COLOR_PRIMVAR = "displayColor"

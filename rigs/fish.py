@@ -99,7 +99,9 @@ class FishRigParams:
     rings: int = 36
     """Cross-sections along the body loft (the nose tip and tail cap come on top)."""
     segments: int = 20
-    """Vertices around each cross-section."""
+    """Vertices around each cross-section (a striped species needs about 40: 20 from back to belly)."""
+    stripes: int = 0
+    """Dark horizontal stripes along the flank, drawn into the vertex colours (a zebrafish: 4)."""
 
     def __post_init__(self) -> None:
         # Every message starts with the field's name: species files report it as "[rig] <message>".
@@ -117,6 +119,9 @@ class FishRigParams:
         need(2 <= self.num_joints <= 64, "num_joints", "must be in [2, 64]")
         need(4 <= self.rings <= 400, "rings", "must be in [4, 400]")
         need(6 <= self.segments <= 200, "segments", "must be in [6, 200]")
+        need(0 <= self.stripes <= 8, "stripes", "must be in [0, 8]")
+        need(self.stripes == 0 or self.segments >= 8 * self.stripes, "stripes",
+             f"needs segments >= {8 * self.stripes} (two vertices a band from back to belly)")
         need(0.0 < self.height_ratio <= 1.0, "height_ratio", "must be in (0, 1]")
         need(0.0 < self.width_ratio <= 1.0, "width_ratio", "must be in (0, 1]")
         need(0.0 < self.peduncle_ratio < self.height_ratio, "peduncle_ratio", "must be positive and below height_ratio")
@@ -467,4 +472,5 @@ def build_fish_rig(params: FishRigParams = FishRigParams(), name: str = "tuna") 
         skin_indices=indices,
         skin_weights=weights,
         parts=tuple(parts),
+        stripes=p.stripes,
     )

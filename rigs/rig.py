@@ -43,6 +43,8 @@ class Rig:
     """Optional named vertex ranges (name, start, stop), e.g. ("caudal_fin", 900, 1180)."""
     agent: str = "fish"
     """What one instance of the rig is, as exports name each one: ``fish_0007``, ``bird_0007``."""
+    stripes: int = 0
+    """Dark horizontal stripes along the flank (rigs/shading.py draws them into the vertex colours)."""
 
     def __post_init__(self) -> None:
         coerce = {
