@@ -21,7 +21,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .rig import Rig
 
-__all__ = ["BACK_SHADE", "BELLY_LIFT", "STRIPE_SHADE", "ROUGHNESS", "METALLIC", "countershade_weights",
+__all__ = ["BACK_SHADE", "BELLY_LIFT", "BIRD_SHADING", "STRIPE_SHADE", "ROUGHNESS", "METALLIC", "countershade_weights",
            "stripe_mask", "fish_vertex_colors", "rig_vertex_colors"]
 
 BACK_SHADE = 0.2
@@ -98,7 +98,12 @@ def countershade_weights(rig: "Rig") -> np.ndarray:
     return w.astype(np.float32)
 
 
-def fish_vertex_colors(weights: np.ndarray, colors: np.ndarray, stripes: np.ndarray | None = None) -> np.ndarray:
+BIRD_SHADING = (0.8, 0.15)
+"""(back shade, belly lift) of a bird: corvids and starlings are dark all over, a little lighter below."""
+
+
+def fish_vertex_colors(weights: np.ndarray, colors: np.ndarray, stripes: np.ndarray | None = None,
+                       back_shade: float = BACK_SHADE, belly_lift: float = BELLY_LIFT) -> np.ndarray:
     """[N, V, 3] float32 linear RGB: each fish's colour ``colors`` [N, 3] countershaded by ``weights`` [V],
     and on a striped flank the bands of ``stripes`` [V] (:func:`stripe_mask`: 1 dark, 0 light, -1 none).
 
@@ -109,8 +114,8 @@ def fish_vertex_colors(weights: np.ndarray, colors: np.ndarray, stripes: np.ndar
     """
     c = np.clip(np.asarray(colors, np.float32), 0.0, 1.0)[:, None, :]
     w = np.asarray(weights, np.float32)[None, :, None]
-    back = BACK_SHADE * c
-    belly = c + BELLY_LIFT * (1.0 - c)
+    back = back_shade * c
+    belly = c + belly_lift * (1.0 - c)
     out = (1.0 - w) * belly + w * back
     if stripes is not None and np.any(np.asarray(stripes) >= 0):
         m = np.asarray(stripes, np.float32)
@@ -121,5 +126,7 @@ def fish_vertex_colors(weights: np.ndarray, colors: np.ndarray, stripes: np.ndar
 
 
 def rig_vertex_colors(rig: "Rig", colors: np.ndarray) -> np.ndarray:
-    """[N, V, 3]: :func:`fish_vertex_colors` with the rig's own countershading and stripes."""
-    return fish_vertex_colors(countershade_weights(rig), colors, stripe_mask(rig))
+    """[N, V, 3]: :func:`fish_vertex_colors` with the rig's own countershading and stripes (a bird's much
+    weaker: :data:`BIRD_SHADING`)."""
+    back, belly = BIRD_SHADING if getattr(rig, "agent", "fish") == "bird" else (BACK_SHADE, BELLY_LIFT)
+    return fish_vertex_colors(countershade_weights(rig), colors, stripe_mask(rig), back, belly)

@@ -326,3 +326,22 @@ def test_a_task_without_a_prior_for_the_species_names_the_ones_that_have_one(tmp
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "jackdaw has priors for --task alignment" in err, err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_the_jackdaw_rig_has_a_jackdaws_size_and_a_short_neck():
+    """33-34 cm from bill to tail and 64-73 cm across the wings (Collins Bird Guide), each within 10 %; the
+    neck no longer than the head."""
+    import numpy as np
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.rigs.bird import BirdRigParams
+    from cbil_taichi.shot import build_rig
+
+    species = load_species("jackdaw")
+    rig = build_rig(species)
+    pts = rig.points * species.body_length
+    wings = np.concatenate([pts[a:b] for name, a, b in rig.parts if name.startswith("wing")])
+    length, span = pts[:, 0].max() - pts[:, 0].min(), wings[:, 2].max() - wings[:, 2].min()
+    assert abs(length - 0.335) <= 0.1 * 0.335 and abs(span - 0.685) <= 0.1 * 0.685, (length, span)
+    params = BirdRigParams(**species.rig)
+    assert params.neck_length <= params.head_size
