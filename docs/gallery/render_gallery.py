@@ -47,7 +47,8 @@ def _srgb(linear) -> np.ndarray:
 def _draw(points: np.ndarray, faces: np.ndarray, color, v: int, depth: int, size: tuple[int, int],
           scale: float) -> np.ndarray:
     """Body x to the left (head left), axis ``v`` up, faces painted far to near along ``depth`` with a
-    Lambert term on their normals."""
+    Lambert term on their normals; ``color``: one linear RGB, or one per vertex [V, 3] (the exported
+    vertex colours: countershading, stripes)."""
     h, w = size
     img = np.full((h, w, 3), 250, np.uint8)
     y0 = h / 2 + 8  # below the label
@@ -58,10 +59,12 @@ def _draw(points: np.ndarray, faces: np.ndarray, color, v: int, depth: int, size
     light[depth], light[v] = 0.8, 0.6
     shade = 0.45 + 0.55 * np.abs(n @ light)
     order = np.argsort(tri[:, :, depth].mean(1))
-    base = _srgb(color)[::-1] * 255  # BGR
+    color = np.asarray(color, np.float64)
+    face_color = color[faces].mean(axis=1) if color.ndim == 2 else np.broadcast_to(color, (len(faces), 3))
+    base = _srgb(face_color)[:, ::-1] * 255  # BGR
     px = np.stack([w / 2 - tri[..., 0] * scale, y0 - tri[..., v] * scale], -1)
     for i in order:
-        c = tuple(int(x) for x in np.clip(base * shade[i], 0, 255))
+        c = tuple(int(x) for x in np.clip(base[i] * shade[i], 0, 255))
         cv2.fillConvexPoly(img, np.round(px[i] * 4).astype(np.int32), c, lineType=cv2.LINE_AA, shift=2)
     return img
 
@@ -70,6 +73,7 @@ def render_lineup() -> Path:
     """Every built-in fish species' rig at unit length, mid tail beat: side view and top view side by side."""
     from cbil_taichi.config import builtin_species, load_species
     from cbil_taichi.rigs.fish import FishRigParams, build_fish_rig
+    from cbil_taichi.rigs.shading import rig_vertex_colors
     from cbil_taichi.rigs.skinning import linear_blend_skin
     from cbil_taichi.rigs.swim import segment_angles, yaw_quaternions
 
@@ -83,8 +87,9 @@ def render_lineup() -> Path:
         posed = linear_blend_skin(rig, yaw_quaternions(np.diff(theta, axis=-1, prepend=np.float32(0.0))))
         extent = 2.0 * np.abs(posed[:, 1]).max() + 0.12  # room for the label above a deep fish
         scale = min(200.0, 150 / extent)
-        side = _draw(posed, rig.faces, species.color, 1, 2, (150, 230), scale)
-        top = _draw(posed, rig.faces, species.color, 2, 1, (150, 230), scale)
+        colors = rig_vertex_colors(rig, np.asarray([species.color]))[0]  # as the shots export them
+        side = _draw(posed, rig.faces, colors, 1, 2, (150, 230), scale)
+        top = _draw(posed, rig.faces, colors, 2, 1, (150, 230), scale)
         row = np.concatenate([side, top], 1)
         label = f"{name}  {species.body_length:g} m  {species.min_speed:g}-{species.max_speed:g} m/s"
         cv2.putText(row, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (40, 40, 40), 1, cv2.LINE_AA)
