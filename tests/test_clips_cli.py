@@ -46,8 +46,15 @@ def test_scene_clips_draw_the_training_tracks_in_the_scene_at_each_speed(tmp_pat
 
     tracks = _ring_tracks(tmp_path / "my_trial.txt")
     out = tmp_path / "clips.npz"
-    assert main(["clips", "--out", str(out), "--scene", "zebrafish_ring", "--tracks", str(tracks),
-                 "--speeds", "1,1.5", "--sim-clips", "0", "--scene-rules", "4"]) == 0
+    from inprocess import run_cbil
+
+    res = run_cbil("clips", "--out", str(out), "--scene", "zebrafish_ring", "--tracks", str(tracks), "--speeds",
+                   "1,1.5", "--sim-clips", "0", "--scene-rules", "4", "--progress-json")
+    assert res.returncode == 0, res.stderr
+    import json
+
+    done = [json.loads(line) for line in res.stderr.splitlines() if line.startswith("{")][-1]
+    assert done["event"] == "stage_done" and done["done"] == done["total"] == 2 + 4  # 2 speeds, 4 rule schools
     clips = ClipSet.load(out)
     assert clips.clips.shape[1:] == (10, 64, 64)
     sources = set(clips.source.tolist())

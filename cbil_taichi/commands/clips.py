@@ -137,16 +137,23 @@ def scene_clipsets(scene, tracks, speeds, frames: int, stride: int, rule_seconds
 
     sets = []
     fps = float(scene.fps) if scene.fps else TARGET_FPS
+    from ..progress import progress_bar
+
     pieces = load_track_reference(tracks, scene, splits=("train",), min_frames=int(np.ceil(2 * frames * fps / TARGET_FPS)))
+    rules = SCENE_RULES if rule_seconds > 0 else ()
+    bar = progress_bar(len(pieces) * len(speeds) + len(rules), unit="part", desc="clips")
     for piece in pieces:
         for speed in speeds:
+            bar.set_postfix_str(f"{piece.file} x{speed:g}")
             played = dataclasses.replace(piece.tracks, fps=piece.tracks.fps * speed).resample(TARGET_FPS)
-            if played.num_frames < frames:
-                continue
-            drawn = draw_tracks(played, scene, piece.file)
-            sets.append(windows_to_clipset(drawn, TARGET_FPS, f"{piece.file}@x{speed:g}", T=frames, stride=stride))
+            if played.num_frames >= frames:
+                drawn = draw_tracks(played, scene, piece.file)
+                sets.append(windows_to_clipset(drawn, TARGET_FPS, f"{piece.file}@x{speed:g}", T=frames,
+                                               stride=stride))
+            bar.update(1)
         print(f"{piece.file} [{piece.split or 'whole'}]: drawn at x{', x'.join(f'{v:g}' for v in speeds)}")
     if tracks and not sets:
+        bar.close()
         raise UserError(f"no training block of the tracks is {frames} frames long in scene '{scene.name}'; give its "
                         f"train files ({', '.join(scene.train) or 'none named'})")
     if rule_seconds > 0:
@@ -160,7 +167,8 @@ def scene_clipsets(scene, tracks, speeds, frames: int, stride: int, rule_seconds
         school = School(scene.species_config, scene.cage, SimConfig(num_agents=scene.fish, num_envs=envs, seed=seed,
                                                                      mode="animation"))
         renderer = make_scene_renderer(scene, envs, scene.fish)
-        for name in SCENE_RULES:
+        for name in rules:
+            bar.set_postfix_str(f"{name} in {scene.name}")
             ctrl = make_controller(name, scene, seed=seed)
             school.reset(seed)
             ctrl.bind(school)
@@ -169,6 +177,8 @@ def scene_clipsets(scene, tracks, speeds, frames: int, stride: int, rule_seconds
             split = np.where(school_of == envs - 1, TEST, TRAIN).astype(np.uint8)
             sets.append(ClipSet(clips.astype(bool), split, np.full(len(clips), f"sim:{name}@{scene.name}"), TARGET_FPS))
             print(f"{name} in {scene.name}: {len(clips)} clips")
+            bar.update(1)
+    bar.close()
     return sets
 
 
