@@ -373,13 +373,10 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
 
     jobs = sum(len(METHODS) + 1 for _ in entries) + len(held_out) * (len(LEARNED) + len(RULE_ROWS) + 2)
     bar = progress_bar(jobs, progress, unit="run", desc="cbil report")
-    results = [_measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log) for spec in entries]
+    curves: dict = {}  # per prior stem (entries of one task share them), filled by the first entry of each
+    results = [_measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log, curves) for spec in entries]
     rows = [row for r in results for row in r.rows]
     skipped = {r.spec.name: r.skipped for r in results if r.skipped}
-    curves = {}
-    for r in results:
-        if r.curves is not None:
-            curves.setdefault(r.spec.prior, r.curves)
     held_summaries = {}
     for spec in held_out:
         bar.set_postfix_str(f"{spec.name}: held-out split")
@@ -415,8 +412,8 @@ def _measure_and_write(out, entries, settings, data, priors, mvae_path, progress
 @dataclasses.dataclass
 class EntryResult:
     """What one entry of references.toml gave: its reference (None: skipped, with the reason), one row per
-    method and the real row, each method's latents, the clustering ablation's source, the cbil prior's clusters
-    and the task's training curves."""
+    method and the real row, each method's latents, the clustering ablation's source and the cbil prior's
+    clusters."""
 
     spec: object
     ref: object | None
@@ -425,10 +422,9 @@ class EntryResult:
     latents: dict
     ablation: str
     clusters: dict | None
-    curves: dict | None
 
 
-def _measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log) -> EntryResult:
+def _measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log, curves: dict) -> EntryResult:
     from .references import build_reference
 
     bar.set_postfix_str(f"{spec.name}: reference")
@@ -454,9 +450,9 @@ def _measure_entry(spec, data, priors, mvae, settings, drawn, root, bar, log) ->
     clusters = None
     if cbil is not None:
         clusters = (json.loads(cbil.with_suffix(".json").read_text()).get("imitation") or {}).get("clusters")
-    curves = None if spec.task == "none" else {m: training_curve(find_prior(priors, spec.prior, m), root)
-                                               for m in LEARNED}
-    return EntryResult(spec, ref, skipped, rows, latents, ab_label, clusters, curves)
+    if spec.task != "none" and spec.prior not in curves:
+        curves[spec.prior] = {m: training_curve(find_prior(priors, spec.prior, m), root) for m in LEARNED}
+    return EntryResult(spec, ref, skipped, rows, latents, ab_label, clusters)
 
 
 def _row_head(spec, method: str) -> dict:
