@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     "compare": "compare",
     "info": "info",
     "blender-addon": "blender_addon",
+    "sweep": "sweep",
 }
 
 

@@ -515,6 +515,14 @@ def builtin_species() -> list[str]:
                   if p.name.endswith(".toml"))
 
 
+def read_toml(raw: bytes, where: str) -> dict:
+    """The TOML document ``raw`` (the file named by ``where`` in the error: a species, scene or sweep file)."""
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UserError(f"{where} is not valid TOML ({exc}); fix the syntax") from exc
+
+
 def load_species(name_or_path: str | Path) -> SpeciesConfig:
     """Load a species by built-in name (e.g. 'tuna') or from a TOML file path, validated."""
     text_path = str(name_or_path)
@@ -531,10 +539,7 @@ def load_species(name_or_path: str | Path) -> SpeciesConfig:
                             "or pass a path to a species .toml")
         raw = resources.files("cbil_taichi.species").joinpath(f"{text_path}.toml").read_bytes()
         where = f"built-in species {text_path}"
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise UserError(f"{where} is not valid TOML ({exc}); fix the syntax") from exc
+    data = read_toml(raw, where)
     data = data.get("species", data)
     _check_species_types(data, where)
     token = _LOADING.set(True)  # validated below, naming the file

@@ -68,6 +68,25 @@ class CsvLog:
             os.fsync(fh.fileno())
 
 
+def read_log(path: str | Path) -> list[dict]:
+    """A log.csv's rows with numbers as floats (nan where a cell is empty or not a number); [] without a file."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    out = []
+    for row in rows:
+        parsed = {}
+        for key, value in row.items():
+            try:
+                parsed[key] = float(value)
+            except (TypeError, ValueError):
+                parsed[key] = float("nan")
+        out.append(parsed)
+    return out
+
+
 def _fmt(value) -> str:
     return f"{value:.6g}" if isinstance(value, float) else str(value)
 

@@ -1,5 +1,6 @@
 """`cbil train`: learn a motion prior for one task with PPO on the Taichi School."""
 
+import dataclasses
 import shlex
 from pathlib import Path
 
@@ -102,7 +103,23 @@ def add_arguments(parser) -> None:
                              "another job shares the cores, as spinning thread pools then stall)")
 
 
-def run(args) -> int:
+@dataclasses.dataclass
+class TrainPlan:
+    """What :func:`check_arguments` found in a `cbil train` command line, before any work."""
+
+    scene: object
+    references: list
+    disc: dict
+    species: object
+    cage: object
+    fish: int
+    train_task: dict
+    teacher: str | None
+
+
+def check_arguments(args) -> TrainPlan:
+    """Every check of a `cbil train` command line that needs no Taichi (files, scene, species, flag
+    combinations); a UserError names the problem. `cbil sweep` runs it for every trial before starting any."""
     if args.task not in TASKS:
         raise UserError(f"--task {args.task}: unknown task; choose one of {', '.join(TASKS)}")
     scene, references, disc = _imitation_arguments(args)
@@ -121,7 +138,6 @@ def run(args) -> int:
 
         species = load_species(args.species or "tuna")
         cage, fish = default_cage(species), args.fish or 50  # birds bring their own sky
-    args.fish = fish
     train_task = {k: v for k, v in (("food_per_env", args.food), ("feed_reach_bl", args.feed_reach))
                   if v is not None}
     if train_task and args.task != "feeding":
@@ -129,6 +145,14 @@ def run(args) -> int:
     teacher = _teacher(args)
     if args.export is not None and not args.export.endswith(".npz"):
         raise UserError(f"--export {args.export}: the prior path must end in .npz")
+    return TrainPlan(scene, references, disc, species, cage, fish, train_task, teacher)
+
+
+def train(args, plan: TrainPlan, on_log=None) -> dict:
+    """Train, evaluate and export as `cbil train` does; ``on_log(row)`` sees every log row. Returns the
+    trainer, the last log row, the final evaluation and the paths written (prior, curve, export)."""
+    species, fish = plan.species, plan.fish
+    args.fish = fish
     from ..runtime import init_taichi
 
     init_taichi(threads=args.threads)
@@ -151,18 +175,20 @@ def run(args) -> int:
     else:
         start = Start()
     ppo = _ppo_overrides(args)
-    run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=args.fish, seed=args.seed,
-                    direction=args.direction, start=start, train_task=train_task, teacher=teacher,
+    teacher = plan.teacher
+    run = RunConfig(task=args.task, ppo=ppo, species=species.name, envs=args.envs, fish=fish, seed=args.seed,
+                    direction=args.direction, start=start, train_task=plan.train_task, teacher=teacher,
                     teacher_params=teacher_params if teacher else {},
                     action_std=args.action_std, bio_weight=args.bio_weight,
-                    episode_seconds=args.episode_seconds, method=args.method, references=tuple(references),
-                    reference_sha256=tuple(_sha(r) for r in references),
-                    scene=args.scene, mvae=args.mvae, disc=disc, style_weight=args.style_weight,
+                    episode_seconds=args.episode_seconds, method=args.method, references=tuple(plan.references),
+                    reference_sha256=tuple(_sha(r) for r in plan.references),
+                    scene=args.scene, mvae=args.mvae, disc=plan.disc, style_weight=args.style_weight,
                     style_input=args.style_input)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
-    trainer = Trainer(run, Path(args.out), species, cage, checkpoint_seconds=args.checkpoint_seconds, command=command)
+    trainer = Trainer(run, Path(args.out), species, plan.cage, checkpoint_seconds=args.checkpoint_seconds,
+                      command=command)
     trainer.start(resume=args.resume)
-    row = trainer.train(args.steps, progress=not args.quiet)
+    row = trainer.train(args.steps, progress=not args.quiet, on_log=on_log)
     result = trainer.evaluate(args.eval_seconds)
     out = trainer.export_prior(Path(args.out) / "prior.npz", result, args.eval_seconds)
     from ..learn.curves import plot_training_log
@@ -173,14 +199,21 @@ def run(args) -> int:
     curve = plot_training_log(Path(args.out) / "log.csv", Path(args.out) / "training_curve.png", keys=keys,
                               target=None if args.task == "none" else 0.9,
                               title=f"{args.method}, {args.task}, {species.name}")
+    exported = None
+    if args.export is not None:
+        exported = trainer.export_prior(args.export, result, args.eval_seconds)
+    return {"trainer": trainer, "row": row, "evaluation": result, "prior": out, "curve": curve, "export": exported}
+
+
+def run(args) -> int:
+    done = train(args, check_arguments(args))
+    trainer, row, result = done["trainer"], done["row"], done["evaluation"]
     final = "no final evaluation" if result["task_return"] is None else f"task return {result['task_return']:.3f}"
     print(f"trained {args.task} for {trainer.ppo.global_step:,} agent-steps in {trainer.elapsed / 60:.1f} min; "
           f"{final} (training log {row.get('task_return', float('nan')):.3f})")
-    print(f"wrote {out.resolve()}")
-    print(f"wrote {curve.resolve()}")
-    if args.export is not None:
-        exported = trainer.export_prior(args.export, result, args.eval_seconds)
-        print(f"wrote {Path(exported).resolve()}")
+    for key in ("prior", "curve", "export"):
+        if done[key] is not None:
+            print(f"wrote {Path(done[key]).resolve()}")
     return 0
 
 

@@ -316,8 +316,9 @@ class Trainer:
         self.ppo.obs_rms.load_state_dict({"mean": prior.obs_mean, "var": prior.obs_var, "count": 1e7})
 
     # ------------------------------------------------------------------ loop
-    def train(self, total_agent_steps: int, progress: bool = True) -> dict:
-        """Train until ``total_agent_steps`` (summed over agents); returns the last log row."""
+    def train(self, total_agent_steps: int, progress: bool = True, on_log=None) -> dict:
+        """Train until ``total_agent_steps`` (summed over agents); returns the last log row. ``on_log(row)`` is
+        called with every row written to log.csv (a sweep reports them to Ray Tune)."""
         env, ppo = self.env, self.ppo
         obs = env.reset(int(np.random.default_rng([self.run.seed, ppo.num_updates]).integers(2**31)))
         started = time.perf_counter() - self.elapsed
@@ -341,6 +342,8 @@ class Trainer:
             row.update({k: v for k, v in metrics.items() if k not in row})
             row.update(style_metrics)
             self.log.write(row)
+            if on_log is not None:
+                on_log(row)
             bar.update(min(ppo.global_step, total_agent_steps) - bar.n)
             bar.set_postfix_str(f"task {row['task_return']:.3f}, {row['agent_steps_per_s'] / 1e3:.1f}k steps/s",
                                 refresh=False)

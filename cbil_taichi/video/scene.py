@@ -25,19 +25,13 @@ import dataclasses
 import functools
 import math
 import os
-import sys
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-from ..config import CageConfig, SpeciesConfig, load_species
+from ..config import CageConfig, SpeciesConfig, load_species, read_toml
 from ..errors import UserError
 from .segment import letterbox_geometry
 
@@ -352,8 +346,4 @@ def load_scene(name_or_path: str | os.PathLike) -> ReferenceScene:
                             f"scene .toml")
         raw = resources.files("cbil_taichi.scenes").joinpath(f"{text}.toml").read_bytes()
         where = f"built-in scene {text}"
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise UserError(f"{where} is not valid TOML ({exc}); fix the syntax") from exc
-    return scene_from_mapping(data, where)
+    return scene_from_mapping(read_toml(raw, where), where)
