@@ -6,7 +6,8 @@ import sys
 from .cli_support import ArgumentParser, run_cli
 from .progress import add_progress_arguments, mode_from_args, set_mode
 
-# subcommand name -> module under cbil_taichi.commands (imported only when used: start-up stays fast)
+# subcommand name -> module under cbil_taichi.commands, or a full module path (`cbil sweep` sits above the
+# commands it runs); each imported only when used: start-up stays fast
 SUBCOMMANDS = {
     "simulate": "simulate",
     "segment": "segment",
@@ -19,7 +20,7 @@ SUBCOMMANDS = {
     "compare": "compare",
     "info": "info",
     "blender-addon": "blender_addon",
-    "sweep": "sweep",
+    "sweep": "cbil_taichi.sweep.command",
 }
 
 
@@ -29,7 +30,7 @@ def _main(argv=None) -> int:
     sub.required = True
     modules = {}
     for name, module_name in SUBCOMMANDS.items():
-        module = importlib.import_module(f"cbil_taichi.commands.{module_name}")
+        module = importlib.import_module(module_name if "." in module_name else f"cbil_taichi.commands.{module_name}")
         modules[name] = module
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         p.error = lambda message, _p=p: _p.exit(2, f"{_p.prog}: error: {message}; see --help\n")

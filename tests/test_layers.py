@@ -23,7 +23,9 @@ LAYERS = [
     {"learn"},
     {"shot"},
     {"report"},
-    {"commands", "cli"},
+    {"commands"},
+    {"sweep"},
+    {"cli"},
     {"blender_addon"},
 ]
 """Lowest first: a module may import its own package and the layers below its own."""

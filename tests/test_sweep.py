@@ -101,6 +101,26 @@ def test_grid_and_random_expansion_is_deterministic(tmp_path):
     assert [t.settings["learning-rate"] for t in other[:4]] != draws
 
 
+def test_several_grids_are_a_union_and_paths_may_start_from_an_environment_variable(tmp_path, monkeypatch):
+    from cbil_taichi.errors import UserError
+    from cbil_taichi.sweep.spec import load_sweep
+
+    (tmp_path / "data").mkdir()
+    path = tmp_path / "u.toml"
+    path.write_text('[train]\ntask = "none"\nspecies = "zebrafish"\n'
+                    '[[grid]]\nmethod = ["cbil", "amp"]\nseed = [0, 1, 2]\nreference = [["$DATA_DIR/a.txt"]]\n'
+                    '[[grid]]\nmethod = ["task"]\nseed = [0, 1]\n')
+    monkeypatch.delenv("DATA_DIR", raising=False)
+    with pytest.raises(UserError, match="DATA_DIR, which is not set"):
+        load_sweep(path)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("DATA_DIR", "data")  # relative to the working folder, as in a shell
+    trials = load_sweep(path).expand()
+    assert [t.settings["method"] for t in trials] == ["cbil"] * 3 + ["amp"] * 3 + ["task"] * 2
+    assert trials[0].settings["reference"] == [str(tmp_path / "data" / "a.txt")]
+    assert "reference" not in trials[-1].settings
+
+
 def test_dry_run_prints_each_trial_command_and_writes_nothing(tmp_path):
     out = tmp_path / "out"
     result = run_cbil("sweep", TINY, "--out", out, "--dry-run")

@@ -4,12 +4,15 @@ of each finished prior; read, validated and expanded into a fixed list of trials
     [sweep]                  name, max_concurrent, retries, group_by, best = {metric, mode}, import_runs
     [resources]              cpus (Ray's resource a trial holds), threads (Taichi and torch threads)
     [train]                  every `cbil train` option by its flag name: task = "none", envs = 4, ...
-    [grid]                   axes: option = [values]; every combination, in the file's order
+    [grid] or [[grid]]       axes: option = [values]; every combination, in the file's order (several
+                             [[grid]] tables: the union of their combinations, e.g. methods with other options)
     [random]                 count, seed, and option = {uniform | loguniform | randint | choice = [...]}
     [scheduler]              kind = "asha", metric, mode, grace_updates, reduction_factor (optional)
     [[evaluate]]             command = "evaluate" | "compare" and that command's options
 
-Relative paths (references, scenes, priors, MVAEs, import_runs) are relative to the sweep file. The
+Relative paths (references, scenes, priors, MVAEs, import_runs) are relative to the sweep file, after
+``$VAR`` environment variables (``$CBIL_DATA``, the data folder) are expanded (a path that starts from one
+is where it points, relative to the working folder as in a shell). The
 expansion is deterministic: grid points in order, each with ``count`` random draws from ``seed``; trial ``i``
 is ``t{i:03d}``. docs/sweep.md documents every field.
 """
@@ -29,7 +32,7 @@ from ..errors import UserError
 
 SECTIONS = ("sweep", "resources", "train", "grid", "random", "scheduler", "evaluate")
 SWEEP_FIELDS = ("name", "max_concurrent", "retries", "group_by", "best", "import_runs")
-PATH_OPTIONS = ("reference", "scene", "mvae", "init-prior", "species")
+PATH_OPTIONS = ("reference", "scene", "mvae", "init-prior", "species", "import_runs")
 """Options whose values are files: resolved against the sweep file's folder (a scene or species only when
 it looks like a path, not a built-in name)."""
 NAMED_OPTIONS = ("scene", "species")
@@ -81,7 +84,8 @@ class SweepSpec:
     path: Path
     name: str
     train: dict
-    grid: dict
+    grids: tuple
+    """Each [[grid]] table's axes (option -> values); the trials are the union of their products."""
     random: dict
     random_count: int
     random_seed: int
@@ -98,17 +102,17 @@ class SweepSpec:
 
     @property
     def axes(self) -> tuple:
-        return tuple(self.grid) + tuple(self.random)
+        return tuple(dict.fromkeys(k for g in self.grids for k in g)) + tuple(self.random)
 
     def expand(self) -> list[Trial]:
         """Every trial of the sweep, in order (module docstring); the same file always gives the same list."""
-        grid_points = list(itertools.product(*self.grid.values())) if self.grid else [()]
+        points = [dict(zip(g, values)) for g in self.grids for values in itertools.product(*g.values())]
         rng = np.random.default_rng(self.random_seed)
         draws = [{k: _draw(rng, k, dist) for k, dist in self.random.items()} for _ in range(self.random_count)]
         trials = []
-        for point in grid_points:
+        for point in points:
             for draw in draws or [{}]:
-                settings = {**dict(zip(self.grid, point)), **draw}
+                settings = {**point, **draw}
                 i = len(trials)
                 trials.append(Trial(f"t{i:03d}", {**self.train, **settings}, settings))
         return trials
@@ -144,28 +148,27 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     if unknown:
         raise UserError(f"{where}: unknown section [{unknown[0]}]; sections are {', '.join(SECTIONS)}")
     for key in SECTIONS:
-        if key != "evaluate" and not isinstance(data.get(key, {}), dict):
+        if key not in ("evaluate", "grid") and not isinstance(data.get(key, {}), dict):
             raise UserError(f"{where}: [{key}] must be a table")
     base = path.parent
     sweep = data.get("sweep", {})
     _unknown_fields(sweep, SWEEP_FIELDS, f"{where} [sweep]")
-    train = {k: _resolve(k, v, base) for k, v in data.get("train", {}).items()}
-    if "task" not in train and "task" not in data.get("grid", {}):
+    train = {k: _resolve(k, v, base, where) for k, v in data.get("train", {}).items()}
+    grids = data.get("grid", {})
+    grids = [grids] if isinstance(grids, dict) else grids
+    if not isinstance(grids, list) or not all(isinstance(g, dict) for g in grids):
+        raise UserError(f"{where}: write the axes as one [grid] table or several [[grid]] tables")
+    grids = [_grid(g, where, base) for g in grids] or [{}]
+    axes_of_grids = list(dict.fromkeys(k for g in grids for k in g))
+    if "task" not in train and any("task" not in g for g in grids):
         raise UserError(f"{where}: [train] has no task; add task = \"circling\" (or another cbil train task)")
-    grid = {}
-    for key, values in data.get("grid", {}).items():
-        if not isinstance(values, list):
-            raise UserError(f"{where} [grid] {key}: give a list of values, e.g. {key} = [0, 1]")
-        if not values:
-            raise UserError(f"{where} [grid] {key} is empty; give at least one value or drop the axis")
-        grid[key] = [_resolve(key, v, base) for v in values]
     random, count, seed = _random_axes(data.get("random", {}), where, base)
-    for key in list(grid) + list(random):
+    for key in axes_of_grids + list(random):
         if key in train:
             raise UserError(f"{where}: {key} is set in [train] and varied as an axis; drop one of them")
-    if set(grid) & set(random):
-        raise UserError(f"{where}: {sorted(set(grid) & set(random))[0]} is both a [grid] and a [random] axis")
-    _check_train_options(list(train) + list(grid) + list(random), where)
+    if set(axes_of_grids) & set(random):
+        raise UserError(f"{where}: {sorted(set(axes_of_grids) & set(random))[0]} is both a [grid] and a [random] axis")
+    _check_train_options(list(train) + axes_of_grids + list(random), where)
     cpus, threads = _resources(data.get("resources", {}), where)
     max_concurrent = sweep.get("max_concurrent")
     if max_concurrent is not None and (not isinstance(max_concurrent, int) or isinstance(max_concurrent, bool)
@@ -174,7 +177,7 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     retries = sweep.get("retries", 1)
     if not isinstance(retries, int) or isinstance(retries, bool) or retries < 0:
         raise UserError(f"{where} [sweep] retries = {retries!r}: give a whole number >= 0")
-    axes = list(grid) + list(random)
+    axes = axes_of_grids + list(random)
     group_by = sweep.get("group_by", [a for a in axes if a != "seed"])
     if not isinstance(group_by, list) or any(g not in axes for g in group_by):
         raise UserError(f"{where} [sweep] group_by = {group_by!r}: give a list of the axes ({', '.join(axes)})")
@@ -187,7 +190,7 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     imports = sweep.get("import_runs", [])
     if not isinstance(imports, list) or not all(isinstance(p, str) for p in imports):
         raise UserError(f"{where} [sweep] import_runs: give a list of `cbil train` run folders")
-    import_runs = tuple(str((base / p).resolve()) for p in imports)
+    import_runs = tuple(_resolve("import_runs", p, base, where) for p in imports)
     for run in import_runs:
         if not (Path(run) / "run.json").is_file():
             raise UserError(f"{where} [sweep] import_runs: {run} holds no `cbil train` run (no run.json)")
@@ -196,7 +199,7 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     name = sweep.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise UserError(f"{where} [sweep] name: give a non-empty string")
-    spec = SweepSpec(path=path.resolve(), name=name, train=train, grid=grid, random=random, random_count=count,
+    spec = SweepSpec(path=path.resolve(), name=name, train=train, grids=tuple(grids), random=random, random_count=count,
                      random_seed=seed, cpus=cpus, threads=threads, max_concurrent=max_concurrent, retries=retries,
                      group_by=tuple(group_by), best_metric=best.get("metric", "task_return"), best_mode=best_mode,
                      scheduler=scheduler, evaluations=evaluations, import_runs=import_runs)
@@ -209,17 +212,41 @@ def _unknown_fields(table: dict, known, where: str) -> None:
         raise UserError(f"{where}: unknown field {unknown[0]!r}; known: {', '.join(known)}")
 
 
-def _resolve(key: str, value, base: Path):
-    """A path option's value against the sweep file's folder; others unchanged (lists element by element)."""
+def _grid(table: dict, where: str, base: Path) -> dict:
+    grid = {}
+    for key, values in table.items():
+        if not isinstance(values, list):
+            raise UserError(f"{where} [grid] {key}: give a list of values, e.g. {key} = [0, 1]")
+        if not values:
+            raise UserError(f"{where} [grid] {key} is empty; give at least one value or drop the axis")
+        grid[key] = [_resolve(key, v, base, where) for v in values]
+    return grid
+
+
+def _expand(text: str, where: str) -> str:
+    """``$VAR`` and ``${VAR}`` in a path from the environment (such as ``$CBIL_DATA``, the data folder)."""
+    expanded = os.path.expandvars(text)
+    if "$" in expanded:
+        name = expanded[expanded.index("$"):].split("/")[0].strip("${}")
+        raise UserError(f"{where}: {text} names the environment variable {name}, which is not set; "
+                        f"export {name}=... (e.g. the folder of the reference recordings)")
+    return expanded
+
+
+def _resolve(key: str, value, base: Path, where: str = "sweep file"):
+    """A path option's value against the sweep file's folder (environment variables expanded); others
+    unchanged (lists element by element)."""
     if key not in PATH_OPTIONS:
         return value
     if isinstance(value, list):
-        return [_resolve(key, v, base) for v in value]
+        return [_resolve(key, v, base, where) for v in value]
     if not isinstance(value, str):
         return value
     if key in NAMED_OPTIONS and not (value.endswith(".toml") or "/" in value or os.sep in value):
         return value  # a built-in scene or species
-    return str((base / value).resolve())
+    expanded = _expand(value, where)
+    # a path built on a variable is where the variable points (relative to the working folder, as in a shell)
+    return str((Path(expanded) if expanded != value else base / value).resolve())
 
 
 def _random_axes(table: dict, where: str, base: Path) -> tuple[dict, int, int]:
@@ -251,7 +278,7 @@ def _random_axes(table: dict, where: str, base: Path) -> tuple[dict, int, int]:
             if kind == "randint" and not all(isinstance(a, int) for a in args):
                 raise UserError(f"{where} [random] {key}.randint = {args}: give whole numbers")
         else:
-            dist = {kind: [_resolve(key, v, base) for v in args]}
+            dist = {kind: [_resolve(key, v, base, where) for v in args]}
         axes[key] = dist
     return axes, count, seed
 
@@ -317,7 +344,7 @@ def _evaluations(items, where: str, base: Path) -> tuple:
         command = item.get("command")
         if command not in EVALUATIONS:
             raise UserError(f"{label}: command = {command!r}; give one of {', '.join(EVALUATIONS)}")
-        options = {k: _resolve(k, v, base) for k, v in item.items() if k != "command"}
+        options = {k: _resolve(k, v, base, label) for k, v in item.items() if k != "command"}
         parser = command_parser(command)
         known = option_names(parser)
         for key, value in options.items():

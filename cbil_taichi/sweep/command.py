@@ -1,6 +1,7 @@
 """`cbil sweep`: run a grid of `cbil train` trainings and their evaluations on Ray Tune."""
 
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -26,7 +27,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..sweep.spec import check_trials, format_value, load_sweep, option_argv, train_parser
+    from .spec import check_trials, format_value, load_sweep, option_argv, train_parser
 
     spec = load_sweep(args.sweep)
     trials = spec.expand()
@@ -37,11 +38,11 @@ def run(args) -> int:
               + ("" if spec.max_concurrent is None else f", at most {spec.max_concurrent} at once"))
         for t in trials:
             settings = ", ".join(f"{k}={format_value(v)}" for k, v in t.settings.items())
-            line = " ".join(option_argv(parser, t.options))
+            line = shlex.join(option_argv(parser, t.options))
             print(f"{t.id}  {settings}\n      cbil train {line} --out {out / 'trials' / t.id} --threads {spec.threads}")
         return 0
     if args.status:
-        from ..sweep.results import status_text
+        from .results import status_text
 
         if not (out / "sweep.json").is_file():
             raise UserError(f"--status: {out} holds no sweep; run it first")
@@ -60,14 +61,14 @@ def run(args) -> int:
                             "with the sweep file it was started with or choose another --out")
     elif args.resume:
         raise UserError(f"--resume: {out} holds no sweep; start it without --resume")
-    from ..sweep.ray_runner import import_ray
+    from .ray_runner import import_ray
 
     import_ray()  # one line on how to install it, before anything is written
     from ..progress import progress_bar
     from ..rundir import read_log
-    from ..sweep.ray_runner import run_trials
-    from ..sweep.results import provenance, trial_status, write_results
-    from ..sweep.trial import write_json
+    from .ray_runner import run_trials
+    from .results import provenance, trial_status, write_results
+    from .trial import write_json
 
     if not saved_path.is_file():
         out.mkdir(parents=True, exist_ok=True)
