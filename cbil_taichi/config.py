@@ -495,6 +495,8 @@ def _check_fish_tables(species: SpeciesConfig, where: str) -> None:
             raise UserError(f"{where}: unknown [{table}] field(s) {', '.join(unknown)}; "
                             f"known: {', '.join(sorted(known))}")
         for field, value in values.items():
+            if table == "rig" and isinstance(value, list):
+                continue  # a colour (back_color, ...): FishRigParams checks it below, naming the field
             low, high = _SWIM_RANGES.get(field, (None, None)) if table == "swim" else (None, None)
             _check_range(f"{where}: [{table}]", field, value, low, high)
         if table == "swim":

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .rig import Rig
+from .shading import ColorPattern
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -102,6 +103,25 @@ class FishRigParams:
     """Vertices around each cross-section (a striped species needs about 40: 20 from back to belly)."""
     stripes: int = 0
     """Dark horizontal stripes along the flank, drawn into the vertex colours (a zebrafish: 4)."""
+    # The colour pattern (rigs/shading.ColorPattern documents each field).
+    back_color: tuple[float, float, float] | None = None
+    """The back's colour (linear RGB) instead of the fish's colour times BACK_SHADE (a tuna's dark blue)."""
+    stripe_color: tuple[float, float, float] | None = None
+    """The stripes' colour instead of a dark blue from the fish's colour (the emperor angelfish's blue)."""
+    interstripe_lift: float = 0.5
+    """How far the interstripes are lifted from the fish's colour towards white (0: the colour itself)."""
+    spots: int = 0
+    """Dark spots in a row along each flank (a sardine: 5)."""
+    spot_start: float = 0.24
+    """Distance of the first spot from the snout."""
+    spot_end: float = 0.52
+    """Distance of the last spot from the snout."""
+    spot_height: float = 0.2
+    """Height of the row of spots within the body's section, -1 belly to +1 back."""
+    fin_tips: float = 0.0
+    """Outer share of each fin drawn black, the fins then a little lighter than the back (a blacktip reef shark)."""
+    caudal_color: tuple[float, float, float] | None = None
+    """The caudal fin's colour (linear RGB) instead of the back's."""
 
     def __post_init__(self) -> None:
         # Every message starts with the field's name: species files report it as "[rig] <message>".
@@ -110,12 +130,17 @@ class FishRigParams:
                 raise ValueError(f"{field} = {getattr(self, field)!r} {rule}")
 
         for f in dataclasses.fields(self):
+            if f.name in _COLOR_FIELDS:
+                continue
             value = getattr(self, f.name)
             if f.type in ("int", int):
                 need(isinstance(value, int) and not isinstance(value, bool), f.name, "must be an integer")
             else:
                 need(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
                      f.name, "must be a finite number")
+        pattern = self.pattern()  # checks the colours (and makes tuples of TOML's lists)
+        for field in ("back_color", "stripe_color", "caudal_color"):
+            object.__setattr__(self, field, getattr(pattern, field))
         need(2 <= self.num_joints <= 64, "num_joints", "must be in [2, 64]")
         need(4 <= self.rings <= 400, "rings", "must be in [4, 400]")
         need(6 <= self.segments <= 200, "segments", "must be in [6, 200]")
@@ -159,9 +184,16 @@ class FishRigParams:
         need(-30.0 <= self.pectoral_droop_deg <= 80.0, "pectoral_droop_deg", "must be in [-30, 80]")
         need(0.0 < self.fin_thickness <= 0.05, "fin_thickness", "must be in (0, 0.05]")
 
+    def pattern(self) -> ColorPattern:
+        """The rig's colour pattern (the pattern fields, checked: ValueError naming the field)."""
+        return ColorPattern(**{f.name: getattr(self, f.name) for f in dataclasses.fields(ColorPattern)})
+
     def fin_root(self, fin: str) -> tuple[float, float]:
         """(x of the front root, root chord) of the 'dorsal', 'anal' or 'pectoral' fin, body coordinates."""
         return HEAD_X - getattr(self, f"{fin}_fin_start"), getattr(self, f"{fin}_fin_chord")
+
+
+_COLOR_FIELDS = ("back_color", "stripe_color", "caudal_color")
 
 
 # --- body -------------------------------------------------------------------------------------
@@ -473,4 +505,5 @@ def build_fish_rig(params: FishRigParams = FishRigParams(), name: str = "tuna") 
         skin_weights=weights,
         parts=tuple(parts),
         stripes=p.stripes,
+        pattern=p.pattern(),
     )

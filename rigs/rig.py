@@ -45,6 +45,8 @@ class Rig:
     """What one instance of the rig is, as exports name each one: ``fish_0007``, ``bird_0007``."""
     stripes: int = 0
     """Dark horizontal stripes along the flank (rigs/shading.py draws them into the vertex colours)."""
+    pattern: object = None
+    """The rig's rigs.shading.ColorPattern (a back colour, spots, fin tips), None for countershading only."""
 
     def __post_init__(self) -> None:
         coerce = {

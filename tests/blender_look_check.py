@@ -3,10 +3,13 @@
     python blender_look_check.py OUT_DIR SHOT.usdc [SHOT.usdc ...]
 
 Renders each one-fish shot once with Cycles on the CPU (128 x 128, 8 samples, an orthographic side view,
-one sun from the camera's side so that back and belly are lit alike, the Standard view transform) into
-``OUT_DIR/<shot stem>.png`` and prints one JSON line: per shot, the ratio of the mean brightness of the
-belly's rows to the back's (the lowest and highest quarter of the fish's rows, over the middle 40 % of its
-length, so that head, tail and fins stay out) and the number of dark/light changes down the middle column.
+one sun from the camera's side so that back and belly are lit alike, turned 40 degrees about the vertical,
+the Standard view transform) into ``OUT_DIR/<shot stem>.png`` and prints one JSON line: per shot, the ratio
+of the mean brightness of the belly's rows to the back's (the lowest and highest quarter of the fish's rows,
+over the middle 40 % of its length, so that head, tail and fins stay out), the back's mean RGB
+(``back_rgb``), the number of dark/light changes down the middle column, and ``spots``: the most dark runs
+along one image row that stays on the fish from 20 % to 60 % of its length from the snout (the right of the
+image; dark below 0.8 of the row's median), a row of spots.
 """
 
 import json
@@ -36,7 +39,9 @@ def render(shot: Path, out: Path) -> dict:
     scene.camera = cam
     sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
     sun.data.energy = 4.0
-    sun.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    # from the camera's side, so that back and belly are lit alike, but 40 degrees to the head's side:
+    # a sun behind the camera mirrors into it off the flank (roughness 0.35) and washes out a flank's pattern
+    sun.rotation_euler = (math.pi / 2, 0.0, math.radians(40.0))
     scene.collection.objects.link(sun)
     scene.world = bpy.data.worlds.new("world")
     scene.world.use_nodes = True
@@ -57,7 +62,7 @@ def render(shot: Path, out: Path) -> dict:
 
     cols = [x for x in range(w) if any(at(x, y)[0] for y in range(h))]
     x0, x1 = cols[0] + int(0.3 * (cols[-1] - cols[0])), cols[0] + int(0.7 * (cols[-1] - cols[0]))
-    belly, back = [], []
+    belly, back, back_rgb = [], [], []
     for x in range(x0, x1 + 1):
         ys = [y for y in range(h) if at(x, y)[0]]
         if len(ys) < 8:
@@ -65,12 +70,24 @@ def render(shot: Path, out: Path) -> dict:
         q = max(1, len(ys) // 4)
         belly += [at(x, y)[1] for y in ys[:q]]      # image rows run bottom to top
         back += [at(x, y)[1] for y in ys[-q:]]
+        back_rgb += [px[(y * w + x) * 4:(y * w + x) * 4 + 3] for y in ys[-q:]]
     mid = (x0 + x1) // 2
     column = [at(mid, y)[1] for y in range(h) if at(mid, y)[0]]
     lo, hi = min(column), max(column)
     dark = [v < lo + 0.5 * (hi - lo) for v in column]
     changes = sum(a != b for a, b in zip(dark, dark[1:]))
-    return {"belly_back": (sum(belly) / len(belly)) / max(1e-6, sum(back) / len(back)), "changes": changes}
+    s0, s1 = cols[-1] - int(0.6 * (cols[-1] - cols[0])), cols[-1] - int(0.2 * (cols[-1] - cols[0]))
+    spots = 0
+    for y in range(h):
+        line = [at(x, y) for x in range(s0, s1 + 1)]
+        values = sorted(v for inside, v in line if inside)
+        if len(values) < 0.8 * len(line):
+            continue  # a row that leaves the body (over the back, through a fin)
+        median = values[len(values) // 2]
+        dark = [inside and v < 0.8 * median for inside, v in line]
+        spots = max(spots, sum(1 for a, b in zip([False] + dark, dark) if b and not a))
+    return {"belly_back": (sum(belly) / len(belly)) / max(1e-6, sum(back) / len(back)), "changes": changes,
+            "spots": spots, "back_rgb": [sum(c[i] for c in back_rgb) / len(back_rgb) for i in range(3)]}
 
 
 def main(argv):

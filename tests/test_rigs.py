@@ -286,7 +286,10 @@ def test_species_rigs_are_closed_and_normalised(name):
 
 @pytest.mark.parametrize("field,value", [("height_ratio", 1.5), ("caudal_lower_ratio", 0.0), ("dorsal_fin_start", 0.95),
                                          ("caudal_fork_depth", 0.0), ("num_joints", 3.5), ("pectoral_droop_deg", 95.0),
-                                         ("tail_joint_x", -0.49), ("anal_fin_height", -0.1)])
+                                         ("tail_joint_x", -0.49), ("anal_fin_height", -0.1),
+                                         ("back_color", [0.1, 0.2]), ("stripe_color", [0.1, 0.2, 1.5]),
+                                         ("caudal_color", "yellow"), ("spots", -1), ("spots", 2.5),
+                                         ("fin_tips", 1.0), ("interstripe_lift", 2.0), ("spot_height", 1.0)])
 def test_bad_params_name_their_field(field, value):
     with pytest.raises(ValueError, match=rf"^{field} = "):
         FishRigParams(**{field: value})
