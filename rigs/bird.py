@@ -32,7 +32,16 @@ class BirdRigParams:
     wing_span: float = 2.1
     """Tip-to-tip span of the spread wings (a jackdaw: 0.7 m over 0.33 m)."""
     wing_chord: float = 0.36
-    """Chord of the wing at the shoulder; the hand tapers to 0.6 of it at the rounded tip."""
+    """Chord of the wing at the shoulder; the hand tapers to ``tip_chord`` of it at the rounded tip."""
+    tip_chord: float = 0.6
+    """Chord at the wing tip over the chord at the shoulder: about 0.6 a broad rounded hand, 0.15 a pointed,
+    triangular wing (a starling's)."""
+    wing_sweep: float = 0.05
+    """How far the leading edge at the tip lies behind the shoulder's, body lengths."""
+    primaries: int = 0
+    """Separated primary feathers at the wing tip (a corvid's 'fingers', 4-6), 0 for a closed tip."""
+    slot_depth: float = 0.4
+    """How far the slots between the primaries reach in from the tip, as a share of the hand's length."""
     body_height: float = 0.2
     """Largest dorsal-to-ventral height of the body."""
     body_width: float = 0.2
@@ -60,6 +69,13 @@ class BirdRigParams:
                 raise ValueError(f"{field} = {value!r} must be a number in (0, 5]")
         if not isinstance(self.segments, int) or not 6 <= self.segments <= 64:
             raise ValueError(f"segments = {self.segments!r} must be an integer in [6, 64]")
+        for field, low, high in (("tip_chord", 0.05, 1.0), ("wing_sweep", 0.0, 0.5), ("slot_depth", 0.1, 0.8)):
+            value = getattr(self, field)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+                raise ValueError(f"{field} = {value!r} must be a number in [{low}, {high}]")
+        if isinstance(self.primaries, bool) or not isinstance(self.primaries, int) or not (
+                self.primaries == 0 or 3 <= self.primaries <= 8):
+            raise ValueError(f"primaries = {self.primaries!r} must be 0 (a closed tip) or an integer in [3, 8]")
         if self.wing_span <= self.body_width:
             raise ValueError(f"wing_span = {self.wing_span} must exceed body_width = {self.body_width}")
         if self.neck_length + self.head_size / 2 + self.beak_length >= 0.5 or self.tail_length >= 0.5:
@@ -117,8 +133,8 @@ def _ring_loft(xs, centres_y, half_h, half_w, n):
     verts.append((xs[0], centres_y[0], 0.0))
     verts.append((xs[-1], centres_y[-1], 0.0))
     for k in range(n):
-        faces.append((start, (k + 1) % n, k))
-        faces.append((start + 1, (m - 1) * n + k, (m - 1) * n + (k + 1) % n))
+        faces.append((start, k, (k + 1) % n))  # caps wound as the sections next to them
+        faces.append((start + 1, (m - 1) * n + (k + 1) % n, (m - 1) * n + k))
     return np.asarray(verts, np.float64), np.asarray(faces, np.int64)
 
 
@@ -138,9 +154,10 @@ def _plate(outline_a, outline_b, thickness):
         # rims along edge A and edge B
         faces += [(a, b, n2 + a), (b, n2 + b, n2 + a)]
         faces += [(c, n2 + c, d), (d, n2 + c, n2 + d)]
-    for i in (0, k - 1):  # end rims
+    for i, flip in ((0, False), (k - 1, True)):  # end rims, facing out at either end
         a, c = i, k + i
-        faces += [(a, n2 + a, c), (c, n2 + a, n2 + c)]
+        rim = [(a, n2 + a, c), (c, n2 + a, n2 + c)]
+        faces += [f[::-1] for f in rim] if flip else rim
     return verts, np.asarray(faces, np.int64)
 
 
@@ -189,20 +206,58 @@ def _joints(p: BirdRigParams) -> tuple[list[str], np.ndarray]:
     return names, np.asarray(pos)
 
 
-def _wing(p: BirdRigParams, sign: float, n: int):
-    """A wing plate along +-Z from the shoulder: leading edge straight, chord tapering, tip rounded."""
-    arm, fore, hand = p.wing_segments
+def _wing_outline(p: BirdRigParams, t: np.ndarray, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """Leading and trailing edge points [K, 3] of a wing at span fractions ``t`` (0 shoulder, 1 tip)."""
     sh = p.shoulder * [1.0, 1.0, sign]
-    total = arm + fore + hand
-    t = np.linspace(0.0, 1.0, 2 * n)
-    span = t * total
-    chord = p.wing_chord * (1.0 - 0.4 * t ** 1.5)
+    total = sum(p.wing_segments)
+    chord = p.wing_chord * (1.0 - (1.0 - p.tip_chord) * t ** 1.5)
     tip = np.clip((t - 0.85) / 0.15, 0.0, 1.0)
-    chord *= np.sqrt(np.maximum(1.0 - tip ** 2, 0.04))  # round the tip
-    lead_x = sh[0] + 0.25 * p.wing_chord - 0.05 * t  # a slight sweep back
-    lead = np.stack([lead_x, np.full_like(t, sh[1]), sh[2] + sign * span], 1)
-    trail = lead - np.stack([chord, np.zeros_like(t), np.zeros_like(t)], 1)
-    return _plate(lead, trail, 0.02), span
+    chord = chord * np.sqrt(np.maximum(1.0 - tip ** 2, 0.04))  # round the tip
+    lead_x = sh[0] + 0.25 * p.wing_chord - p.wing_sweep * t
+    lead = np.stack([lead_x, np.full_like(t, sh[1]), sh[2] + sign * t * total], 1)
+    return lead, lead - np.stack([chord, np.zeros_like(t), np.zeros_like(t)], 1)
+
+
+def _primaries(p: BirdRigParams, sign: float, slot: float, k: int = 8):
+    """The separated primaries of a slotted wing tip: ``p.primaries`` thin feathers from the hand's end at span
+    fraction ``slot``, fanned from a little forward (the outermost) to swept back, the middle ones reaching the
+    full span, with open slots between their rounded tips. Returns (verts, faces) of separate closed plates."""
+    total = sum(p.wing_segments)
+    lead, trail = _wing_outline(p, np.array([slot]), sign)
+    chord = float(lead[0, 0] - trail[0, 0])
+    reach = (1.0 - slot) * total  # from the hand's end out to the wing's span
+    m = p.primaries
+    verts, faces = [], []
+    for i in range(m):
+        f = i / (m - 1)  # 0 the leading (outermost) primary, 1 the innermost
+        angle = np.radians(6.0 - 36.0 * f)  # fanned: forward of straight out to swept back
+        length = reach * (1.0 - 0.5 * (f - 0.3) ** 2) / np.cos(angle)  # the longest a third of the way back
+        root = lead[0] - [(0.06 + 0.8 * f) * chord, 0.0, sign * 0.03 * total]  # inside the hand's end
+        along = np.array([np.sin(angle), 0.0, sign * np.cos(angle)])
+        across = np.array([np.cos(angle), 0.0, -sign * np.sin(angle)])  # towards the leading side
+        s = np.linspace(0.0, 1.0, k)
+        half = 0.5 * 0.9 * chord / m * (1.0 - 0.45 * s) * np.sqrt(np.maximum(1.0 - s ** 4, 0.03))
+        centre = root + (length + 0.03 * total) * s[:, None] * along
+        v, fc = _plate(centre + half[:, None] * across, centre - half[:, None] * across, 0.012)
+        faces.append(fc + sum(len(x) for x in verts))
+        verts.append(v)
+    return np.concatenate(verts), np.concatenate(faces)
+
+
+def _wing(p: BirdRigParams, sign: float, n: int):
+    """A wing plate along +-Z from the shoulder: leading edge straight (swept back by ``wing_sweep``), chord
+    tapering to ``tip_chord``, the tip rounded; with ``primaries``, the hand ends ``slot_depth`` of its length
+    short of the tip and separate primary feathers (:func:`_primaries`) make up the rest."""
+    arm, fore, hand = p.wing_segments
+    total = arm + fore + hand
+    if p.primaries == 0:
+        t = np.linspace(0.0, 1.0, 2 * n)
+        return _plate(*_wing_outline(p, t, sign), 0.02), t * total
+    slot = 1.0 - p.slot_depth * hand / total
+    t = np.linspace(0.0, slot, 2 * n)
+    pv, pf = _plate(*_wing_outline(p, t, sign), 0.02)
+    fv, ff = _primaries(p, sign, slot)
+    return (np.concatenate([pv, fv]), np.concatenate([pf, ff + len(pv)])), t * total
 
 
 def _tail(p: BirdRigParams, n: int):

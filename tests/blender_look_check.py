@@ -1,6 +1,6 @@
 """Run inside Blender's Python (the bpy venv of tests/test_blender_import.py), headless:
 
-    python blender_look_check.py OUT_DIR SHOT.usdc [SHOT.usdc ...]
+    python blender_look_check.py [--above SIZE] OUT_DIR SHOT.usdc [SHOT.usdc ...]
 
 Renders each one-fish shot once with Cycles on the CPU (128 x 128, 8 samples, an orthographic side view,
 one sun from the camera's side so that back and belly are lit alike, turned 40 degrees about the vertical,
@@ -9,7 +9,9 @@ of the mean brightness of the belly's rows to the back's (the lowest and highest
 over the middle 40 % of its length, so that head, tail and fins stay out), the back's mean RGB
 (``back_rgb``), the number of dark/light changes down the middle column, and ``spots``: the most dark runs
 along one image row that stays on the fish from 20 % to 60 % of its length from the snout (the right of the
-image; dark below 0.8 of the row's median), a row of spots.
+image; dark below 0.8 of the row's median), a row of spots. ``--above SIZE`` renders SIZE x SIZE pictures
+from above, ahead and to the right instead (32 samples; a bird's spread wings, docs/gallery/look_jackdaw.png)
+and prints no measures.
 """
 
 import json
@@ -21,7 +23,7 @@ import bpy
 import mathutils
 
 
-def render(shot: Path, out: Path) -> dict:
+def render(shot: Path, out: Path, above: int = 0) -> dict:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.wm.usd_import(filepath=str(shot))
     scene = bpy.context.scene
@@ -37,6 +39,10 @@ def render(shot: Path, out: Path) -> dict:
     cam.location = centre + mathutils.Vector((0.0, -10.0 * size, 0.0))
     cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = cam
+    if above:
+        cam.location = centre + 10.0 * size * mathutils.Vector((0.45, -0.55, 0.7)).normalized()
+        cam.rotation_euler = (centre - cam.location).to_track_quat("-Z", "Y").to_euler()
+        cam.data.ortho_scale = 1.8 * size
     sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
     sun.data.energy = 4.0
     # from the camera's side, so that back and belly are lit alike, but 40 degrees to the head's side:
@@ -49,8 +55,13 @@ def render(shot: Path, out: Path) -> dict:
     scene.render.engine, scene.cycles.device, scene.cycles.samples = "CYCLES", "CPU", 8
     scene.render.film_transparent = True
     scene.view_settings.view_transform = "Standard"
-    scene.render.resolution_x = scene.render.resolution_y = 128
+    scene.render.resolution_x = scene.render.resolution_y = above or 128
     scene.render.filepath = str(out)
+    if above:
+        sun.rotation_euler = (math.radians(35.0), 0.0, math.radians(40.0))
+        scene.cycles.samples = 32
+        bpy.ops.render.render(write_still=True)
+        return {}
     bpy.ops.render.render(write_still=True)
     img = bpy.data.images.load(str(out))
     w, h = img.size
@@ -91,9 +102,12 @@ def render(shot: Path, out: Path) -> dict:
 
 
 def main(argv):
+    above = 0
+    if argv[0] == "--above":
+        above, argv = int(argv[1]), argv[2:]
     out_dir = Path(argv[0])
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = {Path(s).stem: render(Path(s), out_dir / (Path(s).stem + ".png")) for s in argv[1:]}
+    result = {Path(s).stem: render(Path(s), out_dir / (Path(s).stem + ".png"), above) for s in argv[1:]}
     print("LOOK_CHECK " + json.dumps(result))
 
 

@@ -345,3 +345,92 @@ def test_the_jackdaw_rig_has_a_jackdaws_size_and_a_short_neck():
     assert abs(length - 0.335) <= 0.1 * 0.335 and abs(span - 0.685) <= 0.1 * 0.685, (length, span)
     params = BirdRigParams(**species.rig)
     assert params.neck_length <= params.head_size
+
+
+def _part_mesh(rig, name):
+    import numpy as np
+    import trimesh
+
+    s = rig.part(name)
+    keep = np.all((rig.faces >= s.start) & (rig.faces < s.stop), axis=1)
+    return trimesh.Trimesh(rig.points[s], rig.faces[keep] - s.start, process=False)
+
+
+def _pieces_across(mesh, z: float) -> int:
+    """Separate pieces of the wing that the plane at span ``z`` cuts (chordwise intervals of the section)."""
+    import trimesh
+
+    segments = trimesh.intersections.mesh_plane(mesh, [0.0, 0.0, 1.0], [0.0, 0.0, z])
+    pieces, end = 0, -float("inf")
+    for lo, hi in sorted((min(a[0], b[0]), max(a[0], b[0])) for a, b in segments):
+        pieces += lo > end + 1e-4
+        end = max(end, hi)
+    return pieces
+
+
+def test_the_jackdaw_wing_has_separated_primaries_and_the_starlings_is_pointed():
+    """Across the outer hand a jackdaw's wing is 4-6 separate feathers (the slotted 'fingers'), skinned to the
+    wrist; a starling's is one pointed, triangular plate. Both rigs are closed, consistently wound, skinned."""
+    import numpy as np
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.shot import build_rig
+
+    counts, chords = {}, {}
+    for name in ("jackdaw", "starling"):
+        rig = build_rig(load_species(name))
+        for part, _, _ in rig.parts:
+            mesh = _part_mesh(rig, part)
+            assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0, (name, part)
+            assert all(body.volume > 0 for body in mesh.split(only_watertight=False)), (name, part)
+        np.testing.assert_allclose(rig.skin_weights.sum(axis=1), 1.0, atol=1e-6)
+        wing = _part_mesh(rig, "wing_r")
+        tip = wing.vertices[:, 2].max()
+        counts[name] = max(_pieces_across(wing, f * tip) for f in np.linspace(0.85, 0.97, 7))
+        assert _pieces_across(wing, 0.5 * tip) == 1, name  # the arm is one surface
+
+        def chord(f):
+            near = np.abs(wing.vertices[:, 2] - f * tip) < 0.02
+            return np.ptp(wing.vertices[near, 0])
+        chords[name] = chord(0.92) / chord(0.2)
+        if name == "jackdaw":  # the feathers beyond the hand's end follow the wrist alone
+            s = rig.part("wing_r")
+            wrist = [i for i, n in enumerate(rig.joint_names) if n.endswith("wrist_r")][0]
+            outer = rig.points[s, 2] > 0.9 * tip
+            main = rig.skin_weights[s][outer].max(axis=1)
+            assert np.all(rig.skin_indices[s][outer][np.arange(outer.sum()), rig.skin_weights[s][outer].argmax(axis=1)]
+                          == wrist) and np.all(main > 0.999)
+    assert 4 <= counts["jackdaw"] <= 6 and counts["starling"] == 1, counts
+    assert chords["starling"] < 0.4 < 0.6 < chords["jackdaw"], chords  # pointed against broad and fingered
+
+
+def test_the_starling_rig_has_a_starlings_size_short_square_tail_and_long_bill():
+    """19-22 cm from bill to tail and 37-42 cm across (Collins Bird Guide), a tail a little over half the
+    jackdaw's (relative to the body), a bill twice as long."""
+    import numpy as np
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.rigs.bird import BirdRigParams
+    from cbil_taichi.shot import build_rig
+
+    species = load_species("starling")
+    rig = build_rig(species)
+    pts = rig.points * species.body_length
+    wings = np.concatenate([pts[a:b] for name, a, b in rig.parts if name.startswith("wing")])
+    length, span = np.ptp(pts[:, 0]), np.ptp(wings[:, 2])
+    assert 0.19 <= length <= 0.22 and 0.37 <= span <= 0.42, (length, span)
+    starling, jackdaw = BirdRigParams(**species.rig), BirdRigParams(**load_species("jackdaw").rig)
+    assert starling.tail_length < 0.6 * jackdaw.tail_length and starling.beak_length >= 2 * jackdaw.beak_length
+    assert starling.primaries == 0 and jackdaw.primaries == 5
+    tail = rig.points[rig.part("tail")]
+    rear = tail[:, 0] < tail[:, 0].min() + 1e-6
+    assert np.ptp(tail[rear, 2]) > 0.9 * starling.tail_width  # the tip is cut straight across: square
+
+
+def test_bad_bird_wing_fields_name_themselves():
+    from cbil_taichi.rigs.bird import BirdRigParams
+
+    for field, value in (("primaries", 2), ("primaries", 4.0), ("tip_chord", 0.0), ("slot_depth", 0.9),
+                         ("wing_sweep", -0.1)):
+        with pytest.raises(ValueError, match=rf"^{field} = "):
+            BirdRigParams(**{field: value})
