@@ -68,14 +68,18 @@ def table(out: Path) -> dict:
         return {r["trial"]: r for r in csv.DictReader(fh)}
 
 
-def ray_left(marker_var: str = "CBIL_SWEEP_SESSION") -> int:
-    n = 0
-    for entry in Path("/proc").glob("[0-9]*"):
-        try:
-            n += f"{marker_var}=".encode() in (entry / "environ").read_bytes()
-        except OSError:
-            pass
-    return n
+def session_marker(out: Path) -> str:
+    """The marker of the last local Ray instance the sweep in ``out`` started."""
+    from cbil_taichi.sweep.ray_runner import SESSION_FILE
+
+    return json.loads((out / SESSION_FILE).read_text())["marker"]
+
+
+def ray_left(marker: str) -> int:
+    """Processes still running of the Ray instance with ``marker``."""
+    from cbil_taichi.sweep.ray_runner import marked_processes
+
+    return len(marked_processes(marker))
 
 
 def kill_during_second_trial(path: Path, out: Path, sig: int) -> None:
@@ -96,13 +100,14 @@ def check_resume(work: Path) -> dict:
         shutil.rmtree(d, ignore_errors=True)
     t_whole = run_sweep(path, whole)
     kill_during_second_trial(path, cut, signal.SIGTERM)
-    left_after_term = ray_left()
+    left_after_term = ray_left(session_marker(cut))
     t_resume = run_sweep(path, cut, "--resume")
     kill_during_second_trial(path, killed, signal.SIGKILL)
     time.sleep(3)
-    left_after_kill = ray_left()
+    killed_marker = session_marker(killed)
+    left_after_kill = ray_left(killed_marker)
     run_sweep(path, killed, "--resume")
-    left_after_resume = ray_left()
+    left_after_resume = ray_left(killed_marker)
     a, b = table(whole), table(cut)
     starts = {t: (cut / "trials" / t / "trial.log").read_text().count(" starts in process") for t in a}
     rows = []

@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -201,7 +202,7 @@ def test_fake_sweep_tables_resume_retries_and_no_ray_left(tmp_path):
     assert json.loads((folders["t001"] / "result.json").read_text())["resumed_from_update"] == 1
     assert (folders["t003"] / "calls.txt").read_text().count("call") == 2  # tried, then retried once
     assert "always fails" in json.loads((folders["t003"] / "failed.json").read_text())["error"]
-    assert not _ray_processes()
+    assert not _ray_processes(out)
     written = write_results(spec, trials, out)
     rows = {r["trial"]: r for r in written["rows"]}
     assert [rows[t]["status"] for t in sorted(rows)] == ["finished", "finished", "finished", "failed"]
@@ -219,6 +220,38 @@ def test_fake_sweep_tables_resume_retries_and_no_ray_left(tmp_path):
     assert written["curves"] is not None and written["curves"].stat().st_size > 0
 
 
+def slow_trial(trial, folder, threads, evaluations=(), report=None):
+    """Eight updates, half a second apart, whose task return falls with the seed (later trials are worse)."""
+    from cbil_taichi.sweep.trial import RESULT, write_json
+
+    for update in range(1, 9):
+        ret = 0.5 - 0.1 * trial.settings["seed"] + 0.01 * update
+        report({"update": update, "agent_steps": update * 100, "task_return": ret})
+        time.sleep(0.5)
+    write_json(Path(folder) / RESULT, {"trial": trial.id, "status": "finished", "settings": trial.settings,
+                                       "final_task_return": ret})
+    return {"final": {"task_return": ret}}
+
+
+@pytest.mark.xdist_group("ray")
+def test_asha_stops_the_trials_behind_at_a_rung(tmp_path):
+    import ray.cloudpickle
+
+    from cbil_taichi.sweep.ray_runner import run_trials
+    from cbil_taichi.sweep.spec import load_sweep
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    path = _write(tmp_path, sweep="max_concurrent = 4", resources="cpus = 0.5", grid="seed = [0, 1, 2, 3]",
+                  rest='[scheduler]\nmetric = "task_return"\nmode = "max"\ngrace_updates = 2\nreduction_factor = 2')
+    spec = load_sweep(path)
+    status = run_trials(spec, spec.expand(), tmp_path / "out", cpus=2, trial_function=slow_trial)
+    assert status["t000"] == "finished" and "stopped" in status.values()
+    stopped = [t for t, s in status.items() if s == "stopped"]
+    for tid in stopped:
+        assert json.loads((tmp_path / "out" / "trials" / tid / "stopped.json").read_text())["by"] == "asha"
+    assert not _ray_processes(tmp_path / "out")
+
+
 def _mkdir(path: Path) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -231,16 +264,13 @@ def _csv(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
-def _ray_processes() -> list[str]:
-    """Ray processes of this test run (their environment names a sweep session)."""
-    found = []
-    for entry in Path("/proc").glob("[0-9]*"):
-        try:
-            if b"CBIL_SWEEP_SESSION=" in (entry / "environ").read_bytes():
-                found.append((entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()[:80])
-        except OSError:
-            continue
-    return found
+def _ray_processes(out: Path) -> list[int]:
+    """Processes left of the sweep in ``out``'s Ray instance (its marker in their environment)."""
+    from cbil_taichi.sweep.ray_runner import SESSION_FILE, marked_processes
+
+    session = json.loads((out / SESSION_FILE).read_text())
+    assert session["ended"]
+    return marked_processes(session["marker"])
 
 
 @pytest.mark.xdist_group("ray")
@@ -264,4 +294,4 @@ def test_a_real_two_trial_sweep_trains_evaluates_and_tabulates(tmp_path):
     assert load_prior(out / "best" / "all.npz").metadata["sweep"]["trial"] in ("t000", "t001")
     seeds = [json.loads((out / "trials" / t / "run.json").read_text())["run"]["seed"] for t in ("t000", "t001")]
     assert seeds == [0, 1]
-    assert not _ray_processes()
+    assert not _ray_processes(out)

@@ -56,8 +56,14 @@ def run(args) -> int:
         policy = controller_policy(args.controller)
     from ..config import default_cage
 
+    from ..config import SimConfig
+    from ..progress import progress_bar
+
+    bar = progress_bar(int(round(args.seconds / SimConfig().dt)), enabled=not args.quiet, unit="step",
+                       desc="evaluate")
     result = evaluate(policy, task, species, episodes=args.episodes, seed=args.seed, fish=args.fish,
-                      seconds=args.seconds, cage=default_cage(species))  # a bird's sky, a fish's cage
+                      seconds=args.seconds, cage=default_cage(species), bar=bar)  # a bird's sky, a fish's cage
+    bar.close()
     result["controller"] = args.prior or args.controller
     if args.json:
         print(json.dumps(result))

@@ -136,12 +136,17 @@ def run(args) -> int:
         small.append(resize_keep_aspect(masks, args.size, args.resize_rule))
         chunk.clear()
 
+    from ..progress import progress_bar
+
+    bar = progress_bar(count, enabled=not args.quiet, unit="frame", desc="segment")
     for frame in iter_video(args.video, max_frames=args.max_frames):
         chunk.append(frame)
+        bar.update(1)
         if len(chunk) == CHUNK:
             flush()
     if chunk:
         flush()
+    bar.close()
     masks = np.concatenate(small)
     if fg_pixels == 0:
         lower = max(1, int(segmenter.threshold_ // 2))

@@ -35,13 +35,14 @@ def evaluation_env(task: TaskConfig, species: SpeciesConfig, episodes: int = 10,
 
 
 def evaluate(policy, task: TaskConfig, species: SpeciesConfig, episodes: int = 10, seed: int = 0,
-             fish: int = EVAL_FISH, seconds: float = EVAL_SECONDS, cage: CageConfig = CageConfig()) -> dict:
+             fish: int = EVAL_FISH, seconds: float = EVAL_SECONDS, cage: CageConfig = CageConfig(),
+             bar=None) -> dict:
     """Evaluate ``policy(env, obs) -> actions [M, 3]``; see the module docstring. The environment builds
     the observation layout ``policy.obs_version`` (a prior's own, set by :func:`prior_policy`), else the
-    current one."""
+    current one. ``bar`` (a progress bar) advances once per simulated step."""
     env = evaluation_env(task, species, episodes, seed, fish, seconds, cage, obs_version_of(policy))
     return {"task": task.name, "episodes": episodes, "fish": fish, "seconds": seconds,
-            **evaluate_in(env, policy, seed, seconds)}
+            **evaluate_in(env, policy, seed, seconds, bar=bar)}
 
 
 def obs_version_of(policy) -> int:
@@ -49,7 +50,7 @@ def obs_version_of(policy) -> int:
     return int(getattr(policy, "obs_version", OBS_LAYOUT_VERSION))
 
 
-def evaluate_in(env, policy, seed: int, seconds: float) -> dict:
+def evaluate_in(env, policy, seed: int, seconds: float, bar=None) -> dict:
     """:func:`evaluate` on an environment made by :func:`evaluation_env`, reset here (a caller that
     evaluates several controllers reuses one: a new environment compiles its kernels anew)."""
     if obs_version_of(policy) != env.observer.version:
@@ -67,6 +68,8 @@ def evaluate_in(env, policy, seed: int, seconds: float) -> dict:
         task_sum += info["reward_terms"]["task"].view(episodes, fish).mean(dim=1)
         collisions += terminated.view(episodes, fish).float().sum(dim=1)
         speed_sum += float(env.school.speed.to_numpy().mean())
+        if bar is not None:
+            bar.update(1)
     per_episode = (task_sum / steps).numpy()
     fish_minutes = fish * seconds / 60.0
     return {"task_return": float(per_episode.mean()), "task_return_std": float(per_episode.std()),

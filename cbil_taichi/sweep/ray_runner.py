@@ -4,7 +4,7 @@ Local by default: a Ray instance of the sweep's own (``address="local"``, its ow
 dashboard off, a small object store), ended at the end by ``ray.shutdown`` and then by process id. Every
 process of that instance inherits an environment marker written to ``<out>/ray_session.json``, so the
 processes a killed sweep left (a ``kill -9`` of the driver leaves Ray's workers and agents running) are found
-and ended by the next ``cbil sweep`` of the same folder; ``ray stop`` is never used, as it ends every Ray
+and ended by the next ``cbil sweep`` of the same folder (the file stays, marked ``ended``, once they are); ``ray stop`` is never used, as it ends every Ray
 process of the user. With ``address`` the trials run on that cluster, whose nodes must see ``--out``.
 
 Tune gets a fixed list of trial ids (``grid_search`` over them): the project expands the sweep itself
@@ -90,6 +90,8 @@ def end_left_over_session(out: Path) -> int:
     if not path.is_file():
         return 0
     session = json.loads(path.read_text())
+    if session.get("ended"):
+        return 0
     marker = session.get("marker", "")
     pids = marked_processes(marker) if marker else []
     end_processes(pids)
@@ -137,6 +139,7 @@ def ray_instance(out: Path, address: str | None, cpus: int | None):
         finally:
             ray.shutdown()
         return
+    out.mkdir(parents=True, exist_ok=True)
     end_left_over_session(out)
     marker = uuid.uuid4().hex
     temp = tempfile.mkdtemp(prefix="cbil-ray-", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
@@ -156,8 +159,8 @@ def ray_instance(out: Path, address: str | None, cpus: int | None):
             os.environ.pop(MARKER, None)
         else:
             os.environ[MARKER] = before
-        (out / SESSION_FILE).unlink(missing_ok=True)
         shutil.rmtree(temp, ignore_errors=True)
+        write_json(out / SESSION_FILE, {"marker": marker, "driver_pid": os.getpid(), "temp_dir": temp, "ended": True})
 
 
 # ---------------------------------------------------------------------------------------------- the trainable
