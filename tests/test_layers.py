@@ -18,7 +18,7 @@ LAYERS = [
     {"config"},
     {"sim", "exporters"},
     {"controllers", "render"},
-    {"env", "animate", "video"},
+    {"env", "animate", "video", "behaviour"},
     {"mvae"},
     {"learn"},
     {"shot"},

@@ -1,0 +1,98 @@
+"""One per-fish behaviour layer between the controllers and ``School.step``.
+
+A shot's behaviour is a schedule of segments, each a controller from its start time on. In a segment's first
+``blend`` seconds the fish's action is the smoothstep blend of the outgoing and the incoming controller's
+actions (both act in those steps), so that turning rate and speed change as gradually as inside a segment;
+the swim and flap cycles are integrated from the speeds afterwards (rigs/swim.py), so they stay continuous.
+After the blend, each per-fish rule (rules.py: predator flight; abnormal fish) replaces part of each fish's
+action by its own, by a weight in [0, 1] per fish.
+
+Why blending actions, not one behaviour-conditioned policy: every shipped prior and rule controller stays as
+it is, with no retraining, and a blend of two controllers' actions is itself inside the species' limits
+(actions are rate commands, [-1, 1] scaled by the maximum turn and acceleration per step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..controllers.base import Controller
+
+
+def smoothstep(x):
+    """0 below 0, 1 above 1, 3x^2 - 2x^3 between (zero slope at both ends)."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+@dataclasses.dataclass
+class Segment:
+    """From ``start`` seconds on, ``controller`` drives the school, blended in over ``blend`` seconds."""
+
+    start: float
+    controller: Controller
+    blend: float = 0.0
+    name: str = ""
+
+
+class BehaviourLayer(Controller):
+    """A schedule of segments blended into one another, then per-fish ``rules``; a Controller itself, so that
+    it runs wherever a controller does (``record``, evaluation). ``time`` counts from the first ``act``."""
+
+    name = "behaviour layer"
+
+    def __init__(self, segments: list[Segment], rules=()):
+        if not segments:
+            raise ValueError("a behaviour layer needs at least one segment")
+        starts = [s.start for s in segments]
+        if starts[0] != 0.0 or any(b <= a for a, b in zip(starts, starts[1:])):
+            raise ValueError(f"segment starts must begin at 0 and increase, got {starts}")
+        if any(s.blend < 0 for s in segments):
+            raise ValueError("a segment's blend must be >= 0 seconds")
+        self.segments, self.rules = list(segments), list(rules)
+        self.steps = 0
+        self.weights_log: list[float] = []
+
+    def bind(self, school) -> None:
+        super().bind(school)
+        for segment in self.segments:
+            segment.controller.bind(school)
+        for rule in self.rules:
+            rule.bind(school)
+        self.steps = 0
+
+    def reset(self) -> None:
+        for segment in self.segments:
+            segment.controller.reset()
+        self.steps = 0
+
+    @property
+    def time(self) -> float:
+        return self.steps * self.school.dt
+
+    def segment_at(self, t: float) -> int:
+        """Index of the segment that holds time ``t``."""
+        return int(np.searchsorted([s.start for s in self.segments], t + 1e-9, side="right") - 1)
+
+    def blend_weight(self, t: float) -> float:
+        """The incoming segment's weight at ``t`` (1 outside a blend)."""
+        k = self.segment_at(t)
+        seg = self.segments[k]
+        if k == 0 or seg.blend <= 0:
+            return 1.0
+        return float(smoothstep((t - seg.start) / seg.blend))
+
+    def act(self, school) -> np.ndarray:
+        t = self.time
+        k = self.segment_at(t)
+        actions = np.asarray(self.segments[k].controller.act(school), np.float32)
+        w = self.blend_weight(t)
+        if w < 1.0:
+            before = np.asarray(self.segments[k - 1].controller.act(school), np.float32)
+            actions = (1.0 - w) * before + w * actions
+        for rule in self.rules:
+            actions = rule.apply(school, actions, t)
+        self.steps += 1
+        return np.ascontiguousarray(actions, np.float32)
