@@ -34,6 +34,43 @@ SUBORDINATE_COLOR = (0.95, 0.8, 0.15)
 
 
 @dataclasses.dataclass(frozen=True)
+class ScheduleSegment:
+    """One behaviour of a shot's schedule (a shot file's ``[[schedule]]``; docs/shots.md)."""
+
+    start: float
+    """Seconds from the first frame."""
+    task: str
+    """The behaviour: a task (circling, alignment, aggregation, cohesion, chasing, feeding)."""
+    controller: str = "learned"
+    """'learned' (the task's prior), 'rules' or 'boids'."""
+    blend: float = 0.0
+    """Seconds over which this segment's actions blend in from the previous segment's."""
+    seed: int = 0
+    """The segment's own seed (its goals), so that editing a later segment leaves earlier frames alone."""
+    direction: str = "clockwise"
+    target_speed: float = 1.1
+    prior: Path | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class PredatorSpec:
+    """A keyframed point predator the school flees (behaviour/rules.py ``PredatorFlight``)."""
+
+    keys: tuple
+    """(time s, x, y, z m) rows, times increasing."""
+    radius: float = 0.5
+    flight_distance: float = 3.0
+    alert_distance: float | None = None
+    loop: bool = False
+
+    def path(self):
+        from .behaviour.keyframes import Keyframes
+
+        keys = np.asarray(self.keys, np.float64)
+        return Keyframes(keys[:, 0], keys[:, 1:4], loop=self.loop)
+
+
+@dataclasses.dataclass(frozen=True)
 class ShotSettings:
     """What to simulate and where to write it."""
 
@@ -88,6 +125,12 @@ class ShotSettings:
     preview: Path | None = None
     """Optional preview, top and side views with the fish's trails: a .png of the last frame or an
     .mp4 of the whole shot at its fps."""
+    schedule: tuple = ()
+    """ScheduleSegments, the first at 0 s: the behaviour changes over the shot, blended (behaviour/layer.py);
+    empty: ``task`` and ``controller`` for the whole shot. A shot file sets ``task``, ``controller``,
+    ``direction`` and ``target_speed`` to its first segment's, for the layout."""
+    predators: tuple = ()
+    """PredatorSpecs the school flees; each exported as a point set ``predator_<i>`` to attach a model to."""
 
 
 def shipped_prior(task: str, species: str | None = None, scene: str | None = None) -> Path:
@@ -456,6 +499,9 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         scene_name = None if settings.scene is None else _scene(settings).name
         prior = load_prior(settings.prior or shipped_prior(settings.task, species.name, scene_name))
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
+    for seg in settings.schedule[1:]:  # the first is the shot's own task and controller, checked above
+        if seg.controller == "learned":
+            _segment_prior(seg, species, settings)
     shot_cage(settings, species)  # configs validate when made: these raise on bad input
     SimConfig(num_agents=settings.fish, seed=settings.seed)
     return species, task, prior
@@ -483,6 +529,9 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     if builtin:
         controller = build_controller(settings, task, prior)
     extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
+    if settings.schedule or settings.predators:
+        controller, predator_points = _behaviour_layer(settings, species, controller)
+        extra.update(predator_points)
     from .progress import progress_bar
 
     bar = progress_bar(1, unit="step", desc="simulate")
@@ -497,6 +546,43 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     if builtin:
         cache = _task_colors(cache, controller, task)
     return cache, controller
+
+
+def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):
+    """The shot's schedule and predators as one BehaviourLayer (the first segment's controller is ``first``, made
+    by the caller as a single-behaviour shot's); returns it and the predators' recorded points."""
+    from .behaviour.layer import BehaviourLayer, Segment
+    from .behaviour.rules import PredatorFlight
+
+    segments = [Segment(0.0, first, name=settings.task)]
+    for seg in settings.schedule[1:]:
+        task = TaskConfig(name=seg.task, direction=seg.direction, min_target_speed=seg.target_speed,
+                          max_target_speed=seg.target_speed)
+        prior = _segment_prior(seg, species, settings) if seg.controller == "learned" else None
+        one = dataclasses.replace(settings, controller=seg.controller, seed=seg.seed)
+        segments.append(Segment(seg.start, build_controller(one, task, prior), blend=seg.blend, name=seg.task))
+    rules = [PredatorFlight(p.path(), radius=p.radius, flight_distance=p.flight_distance,
+                            alert_distance=p.alert_distance) for p in settings.predators]
+    layer = BehaviourLayer(segments, rules, start_time=-settings.preroll)
+    layer.name = " -> ".join(f"{s.name} ({s.controller.name})" for s in segments)
+    points = {}
+    for i, rule in enumerate(rules):
+        points[f"predator_{i}"] = lambda rule=rule: rule.path(layer.time)[None, :3].astype(np.float32)
+    return layer, points
+
+
+def _segment_prior(seg: ScheduleSegment, species: SpeciesConfig, settings: ShotSettings):
+    """A learned segment's prior: its own, or the task's shipped one; checked for this species."""
+    from .learn.prior import load_prior
+    from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSIONS
+
+    scene_name = None if settings.scene is None else _scene(settings).name
+    prior = load_prior(seg.prior or shipped_prior(seg.task, species.name, scene_name))
+    prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
+    if prior.metadata["task"] != seg.task:
+        raise UserError(f"[[schedule]] at {seg.start:g} s: prior {prior.path.name} was trained for "
+                        f"{prior.metadata['task']}, not {seg.task}; pass a {seg.task} prior or drop prior")
+    return prior
 
 
 def _extra_points(controller, task: TaskConfig) -> dict:

@@ -22,6 +22,7 @@ LAYERS = [
     {"mvae"},
     {"learn"},
     {"shot"},
+    {"shotfile"},
     {"report"},
     {"commands"},
     {"sweep"},

@@ -39,11 +39,12 @@ class Segment:
 
 class BehaviourLayer(Controller):
     """A schedule of segments blended into one another, then per-fish ``rules``; a Controller itself, so that
-    it runs wherever a controller does (``record``, evaluation). ``time`` counts from the first ``act``."""
+    it runs wherever a controller does (``record``, evaluation). ``time`` is ``start_time`` at the first
+    ``act`` (a shot's -preroll: the schedule counts from its first frame; before 0 the first segment holds)."""
 
     name = "behaviour layer"
 
-    def __init__(self, segments: list[Segment], rules=()):
+    def __init__(self, segments: list[Segment], rules=(), start_time: float = 0.0):
         if not segments:
             raise ValueError("a behaviour layer needs at least one segment")
         starts = [s.start for s in segments]
@@ -51,9 +52,8 @@ class BehaviourLayer(Controller):
             raise ValueError(f"segment starts must begin at 0 and increase, got {starts}")
         if any(s.blend < 0 for s in segments):
             raise ValueError("a segment's blend must be >= 0 seconds")
-        self.segments, self.rules = list(segments), list(rules)
+        self.segments, self.rules, self.start_time = list(segments), list(rules), float(start_time)
         self.steps = 0
-        self.weights_log: list[float] = []
 
     def bind(self, school) -> None:
         super().bind(school)
@@ -70,11 +70,11 @@ class BehaviourLayer(Controller):
 
     @property
     def time(self) -> float:
-        return self.steps * self.school.dt
+        return self.start_time + self.steps * self.school.dt
 
     def segment_at(self, t: float) -> int:
         """Index of the segment that holds time ``t``."""
-        return int(np.searchsorted([s.start for s in self.segments], t + 1e-9, side="right") - 1)
+        return max(0, int(np.searchsorted([s.start for s in self.segments], t + 1e-9, side="right") - 1))
 
     def blend_weight(self, t: float) -> float:
         """The incoming segment's weight at ``t`` (1 outside a blend)."""

@@ -6,6 +6,7 @@ from pathlib import Path
 from ..cli_support import non_negative_int, positive_float, positive_int
 from ..config import TASKS
 from ..controllers.registry import SHOT_CONTROLLERS
+from ..errors import UserError
 from ..shot import INSTANCING_THRESHOLD, STARTS, ShotSettings, run_shot
 from .cage_options import add_cage_arguments, cage_from_args
 
@@ -29,6 +30,9 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
     parser.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="random seed (default 0)")
     if task is None:
+        parser.add_argument("shot_file", nargs="?", default=None,
+                            help="a shot file (.toml: groups' behaviour schedule, volume, predators; docs/shots.md); "
+                                 "with one, only --out, --preview, --instancing and the progress flags apply")
         parser.add_argument("--task", default="circling", choices=TASKS, help="behaviour (default circling)")
     parser.set_defaults(task=task or "circling")
     if task in (None, "circling"):
@@ -66,10 +70,25 @@ def add_arguments(parser, task: str | None = None, species: str = "tuna", fish: 
     add_progress_arguments(parser)
 
 
+WITH_SHOT_FILE = ("--out", "--preview", "--instancing", "--no-instancing", "--progress", "--progress-json", "--quiet")
+"""The flags that apply beside a shot file (the file sets everything else)."""
+
+
 def run(args) -> int:
     from ..progress import mode_from_args, set_mode
 
     set_mode(mode_from_args(args))
+    if getattr(args, "shot_file", None) is not None:
+        given = [a.split("=")[0] for a in getattr(args, "argv", []) if a.startswith("--")]
+        extra = [a for a in given if a not in WITH_SHOT_FILE]
+        if extra:
+            raise UserError(f"{extra[0]} does not apply with a shot file: set it in {args.shot_file} "
+                            "(docs/shots.md), or drop the shot file")
+        from ..shotfile import load_shot_file
+
+        run_shot(load_shot_file(args.shot_file, Path(args.out), None if args.preview is None else Path(args.preview),
+                                args.instancing))
+        return 0
     cage = None
     if hasattr(args, "cage"):  # the scene examples film their scene's tank and take no cage options
         from ..config import default_cage, load_species

@@ -1,0 +1,168 @@
+"""A shot file: `cbil simulate shot.toml --out shot.usda` (docs/shots.md documents every field).
+
+    [shot]          species, fish, seconds, fps, seed, preroll, start, decision_period
+    [volume]        the cage: shape (box, cylinder, ring), width, length, depth, inner_width (m), surface
+    [[schedule]]    start (s), behaviour (a task), controller (learned | rules | boids), blend (s), seed,
+                    direction, speed (m/s, circling), prior (.npz); the first starts at 0 s
+    [[predator]]    keys = [[t, x, y, z], ...] (s, m), radius, flight_distance, alert_distance (m), loop
+
+Read and checked here into ShotSettings (shot.py runs it); every error names the file, the table and the
+field, and nothing is written. Relative paths are relative to the shot file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from .config import TASKS, CageConfig, read_toml
+from .controllers.registry import SHOT_CONTROLLERS
+from .errors import UserError
+from .shot import STARTS, PredatorSpec, ScheduleSegment, ShotSettings
+
+SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
+               "preroll": (int, float), "start": str, "decision_period": int}
+VOLUME_FIELDS = tuple(f.name for f in dataclasses.fields(CageConfig))
+SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior")
+PREDATOR_FIELDS = ("keys", "radius", "flight_distance", "alert_distance", "loop")
+SECTIONS = ("shot", "volume", "schedule", "predator")
+
+
+def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
+                   instancing: bool | None = None) -> ShotSettings:
+    """The ShotSettings of the shot file at ``path``, written to ``out`` (and ``preview``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"shot file {path} does not exist; give a .toml such as examples/shots/predator_pass.toml")
+    where = f"shot file {path}"
+    data = read_toml(path.read_bytes(), where)
+    _known(data, SECTIONS, where, "section")
+    shot = _table(data, "shot", where)
+    _known(shot, SHOT_FIELDS, f"{where} [shot]")
+    for key, kind in SHOT_FIELDS.items():
+        if key in shot and (not isinstance(shot[key], kind) or isinstance(shot[key], bool)):
+            raise UserError(f"{where} [shot] {key} = {shot[key]!r}: give a {_kind(kind)}")
+    if shot.get("start", "shot") not in STARTS:
+        raise UserError(f"{where} [shot] start = {shot['start']!r}: give one of {', '.join(STARTS)}")
+    volume = _table(data, "volume", where)
+    _known(volume, VOLUME_FIELDS, f"{where} [volume]")
+    segments = _schedule(data.get("schedule"), where, path.parent)
+    predators = _predators(data.get("predator", []), where)
+    first = segments[0]
+    settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
+                    direction=first.direction, target_speed=first.target_speed, prior=first.prior,
+                    schedule=tuple(segments), predators=tuple(predators))
+    for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
+        if key in shot:
+            settings[key] = shot[key]
+    if volume:
+        from .config import default_cage, load_species
+
+        base = dataclasses.asdict(default_cage(load_species(shot.get("species", "tuna"))))
+        try:
+            settings["cage"] = CageConfig(**{**base, **volume})
+        except (TypeError, ValueError, UserError) as exc:
+            raise UserError(f"{where} [volume]: {exc}") from None
+    try:
+        return ShotSettings(**settings)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{where}: {exc}") from None
+
+
+def _kind(kind) -> str:
+    return {str: "string", int: "whole number"}.get(kind, "number")
+
+
+def _table(data: dict, key: str, where: str) -> dict:
+    table = data.get(key, {})
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: [{key}] must be a table")
+    return table
+
+
+def _known(table: dict, known, where: str, what: str = "field") -> None:
+    unknown = [k for k in table if k not in known]
+    if unknown:
+        raise UserError(f"{where}: unknown {what} {unknown[0]!r}; known: {', '.join(known)}")
+
+
+def _number(table: dict, key: str, default, where: str, low: float = 0.0):
+    value = table.get(key, default)
+    if value is None:
+        return None
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value) or value < low:
+        raise UserError(f"{where} {key} = {value!r}: give a number >= {low:g}")
+    return float(value)
+
+
+def _schedule(items, where: str, base: Path) -> list[ScheduleSegment]:
+    if items is None:
+        raise UserError(f"{where}: no [[schedule]]; add one, e.g. [[schedule]] start = 0, behaviour = \"circling\"")
+    if not isinstance(items, list) or not items or not all(isinstance(i, dict) for i in items):
+        raise UserError(f"{where}: write the schedule as [[schedule]] tables")
+    segments = []
+    for n, item in enumerate(items, start=1):
+        label = f"{where} [[schedule]] #{n}"
+        _known(item, SEGMENT_FIELDS, label)
+        if "behaviour" not in item:
+            raise UserError(f"{label} has no behaviour; add behaviour = one of {', '.join(TASKS)}")
+        task = item["behaviour"]
+        if task not in TASKS:
+            raise UserError(f"{label} behaviour = {task!r}: give one of {', '.join(TASKS)}")
+        controller = item.get("controller", "learned")
+        if controller not in SHOT_CONTROLLERS:
+            raise UserError(f"{label} controller = {controller!r}: give one of {', '.join(SHOT_CONTROLLERS)}")
+        direction = item.get("direction", "clockwise")
+        if direction not in ("clockwise", "counterclockwise"):
+            raise UserError(f"{label} direction = {direction!r}: give \"clockwise\" or \"counterclockwise\"")
+        seed = item.get("seed", n - 1)  # the first segment's controller runs on the shot's seed
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise UserError(f"{label} seed = {seed!r}: give a whole number >= 0")
+        prior = item.get("prior")
+        if prior is not None:
+            prior = (base / str(prior)).resolve()
+            if not prior.is_file():
+                raise UserError(f"{label} prior {prior} does not exist; check the path (relative to the shot file)")
+        if "start" not in item and n > 1:
+            raise UserError(f"{label} has no start; add start = seconds from the first frame")
+        segments.append(ScheduleSegment(start=_number(item, "start", 0.0, label), task=task, controller=controller, blend=_number(item, "blend", 0.0, label),
+                                        seed=seed, direction=direction,
+                                        target_speed=_number(item, "speed", 1.1, label, low=1e-6), prior=prior))
+    starts = [s.start for s in segments]
+    if starts[0] != 0.0:
+        raise UserError(f"{where} [[schedule]] #1 start = {starts[0]:g}: the first segment starts at 0")
+    for n, (a, b) in enumerate(zip(starts, starts[1:]), start=2):
+        if b <= a:
+            raise UserError(f"{where} [[schedule]] #{n} start = {b:g}: times must increase ({a:g} before it); "
+                            "put the segments in time order")
+    return segments
+
+
+def _predators(items, where: str) -> list[PredatorSpec]:
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise UserError(f"{where}: write predators as [[predator]] tables")
+    out = []
+    for n, item in enumerate(items, start=1):
+        label = f"{where} [[predator]] #{n}"
+        _known(item, PREDATOR_FIELDS, label)
+        keys = item.get("keys")
+        try:
+            arr = np.asarray(keys, np.float64)
+        except (TypeError, ValueError):
+            arr = np.zeros((0,))
+        if arr.ndim != 2 or arr.shape[1] != 4 or len(arr) == 0 or not np.isfinite(arr).all():
+            raise UserError(f"{label} keys: give rows [time s, x, y, z m], e.g. keys = [[0, -10, -4, 0], [20, 10, -4, 0]]")
+        if np.any(np.diff(arr[:, 0]) <= 0):
+            raise UserError(f"{label} keys: the times must increase")
+        loop = item.get("loop", False)
+        if not isinstance(loop, bool):
+            raise UserError(f"{label} loop = {loop!r}: give true or false")
+        flight = _number(item, "flight_distance", 3.0, label, low=1e-6)
+        alert = _number(item, "alert_distance", None, label, low=1e-6)
+        if alert is not None and alert <= flight:
+            raise UserError(f"{label} alert_distance = {alert:g} must exceed flight_distance = {flight:g}")
+        out.append(PredatorSpec(keys=tuple(map(tuple, arr)), radius=_number(item, "radius", 0.5, label),
+                                flight_distance=flight, alert_distance=alert, loop=loop))
+    return out

@@ -1,0 +1,104 @@
+"""`cbil simulate shot.toml`: a schedule whose later segments leave earlier frames alone, the predator's points
+in the cache, and every bad input of the shot file as one line, exit code 2, nothing written."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from inprocess import ROOT, run_cbil
+
+SHOT = """
+[shot]
+species = "tuna"
+fish = 12
+seconds = 4
+fps = 10
+seed = 2
+preroll = 0.5
+
+[[schedule]]
+start = 0
+behaviour = "circling"
+controller = "rules"
+
+[[schedule]]
+start = 2
+behaviour = "{second}"
+controller = "rules"
+blend = 0.5
+{extra}
+"""
+
+
+def _shot(tmp_path, name="s.toml", second="alignment", extra="", text=None):
+    path = tmp_path / name
+    path.write_text(text if text is not None else SHOT.format(second=second, extra=extra))
+    return path
+
+
+@pytest.mark.slow
+def test_editing_a_later_segment_leaves_the_earlier_frames_unchanged(tmp_path):
+    from cbil_taichi.cache import AnimationCache
+
+    caches = []
+    for second in ("alignment", "aggregation"):
+        out = tmp_path / f"{second}.npz"
+        extra = "[[predator]]\nkeys = [[0, -6, -4, 0], [4, 6, -4, 0]]\nflight_distance = 1.0"
+        result = run_cbil("simulate", _shot(tmp_path, f"{second}.toml", second, extra), "--out", out, "--quiet")
+        assert result.returncode == 0, result.stderr
+        assert "circling" in result.stdout and second in result.stdout
+        caches.append(AnimationCache.load_npz(out))
+    a, b = caches
+    first = int(2 * 10)  # frames before the second segment starts
+    assert np.array_equal(a.positions[:first + 1], b.positions[:first + 1])
+    assert not np.allclose(a.positions[-1], b.positions[-1])
+    predator = a.extra_points["predator_0"]
+    assert predator.shape == (len(a.positions), 1, 3)
+    assert np.allclose(predator[0, 0], [-6, -4, 0]) and np.allclose(predator[-1, 0], [-6 + 12 * 3.9 / 4, -4, 0],
+                                                                      atol=0.05)  # frame 39 at 3.9 s
+
+
+BAD = {
+    "unknown field": (SHOT.format(second="alignment", extra="blnd = 2"), "unknown field 'blnd'"),
+    "no behaviour": (SHOT.replace('behaviour = "{second}"\n', "").format(extra=""), "has no behaviour"),
+    "unknown behaviour": (SHOT.format(second="dancing", extra=""), "behaviour = 'dancing'"),
+    "out of order": (SHOT.replace("start = 2", "start = 0").format(second="alignment", extra=""),
+                     "times must increase"),
+    "first not at 0": (SHOT.replace("start = 0\n", "start = 1\n", 1).format(second="alignment", extra=""),
+                       "the first segment starts at 0"),
+    "unknown section": (SHOT.format(second="alignment", extra="") + "\n[camera]\nx = 1\n", "unknown section 'camera'"),
+    "no schedule": ("[shot]\nfish = 3\n", "no [[schedule]]"),
+    "bad predator": (SHOT.format(second="alignment", extra="[[predator]]\nkeys = [[0, 1, 2]]"), "keys: give rows"),
+    "alert inside flight": (SHOT.format(second="alignment", extra="[[predator]]\nkeys = [[0, 1, 2, 3]]\n"
+                                        "flight_distance = 2\nalert_distance = 1"), "must exceed flight_distance"),
+    "bad volume": (SHOT.format(second="alignment", extra="") + "\n[volume]\nshape = \"sphere\"\n", "[volume]"),
+    "missing prior": (SHOT.format(second="alignment", extra="prior = \"nope.npz\""), "nope.npz does not exist"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_shot_files_get_one_line_exit_2_and_write_nothing(tmp_path, case):
+    text, message = BAD[case]
+    out = tmp_path / "shot.usda"
+    result = run_cbil("simulate", _shot(tmp_path, text=text), "--out", out)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert not out.exists() and not list(tmp_path.glob("shot*"))
+
+
+def test_shot_options_beside_a_shot_file_are_refused(tmp_path):
+    result = run_cbil("simulate", _shot(tmp_path), "--out", tmp_path / "x.usda", "--fish", "3")
+    assert result.returncode == 2
+    assert "--fish does not apply with a shot file" in result.stderr
+
+
+def test_the_example_shot_file_reads():
+    from pathlib import Path
+
+    from cbil_taichi.shotfile import load_shot_file
+
+    settings = load_shot_file(ROOT / "examples" / "shots" / "predator_pass.toml", Path("x.usda"))
+    assert [s.task for s in settings.schedule] == ["circling", "alignment"]
+    assert settings.predators[0].flight_distance == 1.5 and settings.fish == 50
