@@ -11,10 +11,13 @@ from .keyframes import Keyframes
 from .layer import smoothstep
 
 
-def steer_actions(school, desired: np.ndarray, desired_speed: np.ndarray) -> np.ndarray:
+def steer_actions(school, desired: np.ndarray, desired_speed: np.ndarray, rows=None) -> np.ndarray:
     """Actions [M, 3] in [-1, 1] that turn each fish towards ``desired`` [M, 3] and its speed towards
-    ``desired_speed`` [M] as fast as the species allows (numpy twin of controllers/steering.steer_towards)."""
+    ``desired_speed`` [M] as fast as the species allows (numpy twin of controllers/steering.steer_towards);
+    with ``rows``, for those fish only (``desired`` and ``desired_speed`` then have a row each)."""
     yaw, pitch, speed = school.yaw.to_numpy(), school.pitch.to_numpy(), school.speed.to_numpy()
+    if rows is not None:
+        yaw, pitch, speed = yaw[rows], pitch[rows], speed[rows]
     target_yaw = np.arctan2(-desired[:, 2], desired[:, 0])
     target_pitch = np.clip(np.arctan2(desired[:, 1], np.hypot(desired[:, 0], desired[:, 2])),
                            -school.pitch_limit, school.pitch_limit)

@@ -427,7 +427,9 @@ class School:
             a0 = ti.min(ti.max(actions[i, 0], -1.0), 1.0)
             a1 = ti.min(ti.max(actions[i, 1], -1.0), 1.0)
             a2 = ti.min(ti.max(actions[i, 2], -1.0), 1.0)
-            v = ti.min(ti.max(self.speed[i] + a0 * self.max_dv, self.min_speed), self.max_speed)
+            # a fish's speed scale is 1 (fish share one range) but for one the behaviour layer slows (lethargic)
+            v = ti.min(ti.max(self.speed[i] + a0 * self.max_dv, self.min_speed * self.speed_scale[i]),
+                       self.max_speed * self.speed_scale[i])
             yaw = wrap_angle(self.yaw[i] + a1 * self.max_yaw)
             pitch = ti.min(ti.max(self.pitch[i] + a2 * self.max_pitch, -self.pitch_limit), self.pitch_limit)
             self.turn_rate[i] = a1 * self.max_yaw / self.dt
