@@ -103,25 +103,17 @@ class FishRigParams:
     """Vertices around each cross-section (a striped species needs about 40: 20 from back to belly)."""
     stripes: int = 0
     """Dark horizontal stripes along the flank, drawn into the vertex colours (a zebrafish: 4)."""
-    # The colour pattern (rigs/shading.ColorPattern documents each field).
-    back_color: tuple[float, float, float] | None = None
-    """The back's colour (linear RGB) instead of the fish's colour times BACK_SHADE (a tuna's dark blue)."""
-    stripe_color: tuple[float, float, float] | None = None
-    """The stripes' colour instead of a dark blue from the fish's colour (the emperor angelfish's blue)."""
-    interstripe_lift: float = 0.5
-    """How far the interstripes are lifted from the fish's colour towards white (0: the colour itself)."""
-    spots: int = 0
-    """Dark spots in a row along each flank (a sardine: 5)."""
-    spot_start: float = 0.24
-    """Distance of the first spot from the snout."""
-    spot_end: float = 0.52
-    """Distance of the last spot from the snout."""
-    spot_height: float = 0.2
-    """Height of the row of spots within the body's section, -1 belly to +1 back."""
-    fin_tips: float = 0.0
-    """Outer share of each fin drawn black, the fins then a little lighter than the back (a blacktip reef shark)."""
-    caudal_color: tuple[float, float, float] | None = None
-    """The caudal fin's colour (linear RGB) instead of the back's."""
+    # The colour pattern, flat as a species' [rig] table has it: rigs/shading.ColorPattern documents each field
+    # and holds the defaults and the checks (pattern()).
+    back_color: tuple[float, float, float] | None = ColorPattern.back_color
+    stripe_color: tuple[float, float, float] | None = ColorPattern.stripe_color
+    interstripe_lift: float = ColorPattern.interstripe_lift
+    spots: int = ColorPattern.spots
+    spot_start: float = ColorPattern.spot_start
+    spot_end: float = ColorPattern.spot_end
+    spot_height: float = ColorPattern.spot_height
+    fin_tips: float = ColorPattern.fin_tips
+    caudal_color: tuple[float, float, float] | None = ColorPattern.caudal_color
 
     def __post_init__(self) -> None:
         # Every message starts with the field's name: species files report it as "[rig] <message>".
@@ -139,7 +131,7 @@ class FishRigParams:
                 need(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
                      f.name, "must be a finite number")
         pattern = self.pattern()  # checks the colours (and makes tuples of TOML's lists)
-        for field in ("back_color", "stripe_color", "caudal_color"):
+        for field in _COLOR_FIELDS:
             object.__setattr__(self, field, getattr(pattern, field))
         need(2 <= self.num_joints <= 64, "num_joints", "must be in [2, 64]")
         need(4 <= self.rings <= 400, "rings", "must be in [4, 400]")
