@@ -51,6 +51,7 @@ BAD = {
     "empty axis": (dict(grid="seed = []"), "[grid] seed is empty"),
     "axis not a list": (dict(grid="seed = 3"), "[grid] seed: give a list"),
     "bad cpus": (dict(resources="cpus = 0"), "[resources] cpus = 0"),
+    "more cpus than there are": (dict(resources="cpus = 64"), "a trial would never start"),
     "bad threads": (dict(resources="cpus = 1\nthreads = 1.5"), "[resources] threads = 1.5"),
     "unknown resource": (dict(resources="gpus = 1"), "unknown field 'gpus'"),
     "set by the sweep": (dict(train="out = \"x\""), "out cannot be set in a sweep"),

@@ -49,6 +49,13 @@ def run(args) -> int:
         print(status_text(spec, trials, out))
         return 0
     check_trials(trials)
+    if args.address is None:
+        import os
+
+        have = args.cpus or os.cpu_count() or 1
+        if spec.cpus > have:
+            raise UserError(f"[resources] cpus = {spec.cpus:g}: a trial would never start on the local Ray instance's "
+                            f"{have} CPUs; lower it, raise --cpus, or pass --address of a bigger cluster")
     saved_path = out / "sweep.json"
     listed = [{"id": t.id, "settings": t.settings, "options": t.options} for t in trials]
     listed = json.loads(json.dumps(listed))
