@@ -71,6 +71,30 @@ class PredatorSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class ObstacleSpec:
+    """A closed mesh inside the cage (OBJ, STL, PLY, GLB), scaled, turned about +Y and placed (sim/obstacles.py)."""
+
+    path: Path
+    position: tuple = (0.0, 0.0, 0.0)
+    """Where the mesh's origin goes, metres."""
+    scale: float = 1.0
+    yaw_deg: float = 0.0
+    """Turn about the vertical axis, degrees (counterclockwise seen from above)."""
+
+    def transform(self) -> np.ndarray:
+        """The 4x4 mesh-to-world matrix: scale, then turn, then move."""
+        a = np.radians(self.yaw_deg)
+        m = np.eye(4)
+        m[:3, :3] = self.scale * np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        m[:3, 3] = self.position
+        return m
+
+
+MAX_OBSTACLE_SHARE = 0.9
+"""An obstacle set that fills more of the cage than this leaves the school no water: refused."""
+
+
+@dataclasses.dataclass(frozen=True)
 class ShotSettings:
     """What to simulate and where to write it."""
 
@@ -131,6 +155,9 @@ class ShotSettings:
     ``direction`` and ``target_speed`` to its first segment's, for the layout."""
     predators: tuple = ()
     """PredatorSpecs the school flees; each exported as a point set ``predator_<i>`` to attach a model to."""
+    obstacles: tuple = ()
+    """ObstacleSpecs: meshes inside the cage that every fish's head, middle and tail keep out of, and that the
+    rules, the priors' observation and the clamp see as walls (one clearance)."""
 
 
 def shipped_prior(task: str, species: str | None = None, scene: str | None = None) -> Path:
@@ -499,6 +526,10 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         scene_name = None if settings.scene is None else _scene(settings).name
         prior = load_prior(settings.prior or shipped_prior(settings.task, species.name, scene_name))
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
+    from .sim.obstacles import load_obstacle_mesh
+
+    for obstacle in settings.obstacles:  # a missing, unreadable or open mesh fails before anything runs
+        load_obstacle_mesh(obstacle.path, obstacle.transform())
     for seg in settings.schedule[1:]:  # the first is the shot's own task and controller, checked above
         if seg.controller == "learned":
             _segment_prior(seg, species, settings)
@@ -516,7 +547,8 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     init_taichi()
     cage = shot_cage(settings, species)
     sim = SimConfig(num_agents=settings.fish, seed=settings.seed)
-    school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
+    grid, field = obstacle_grid(settings, cage, species)
+    school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius), obstacles=field)
     if settings.start == "training":
         from .env.vec_env import HEADING_SPREAD_DEG
 
@@ -525,6 +557,8 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
         # a circling shot starts already swimming round (a user wants circling from the first frame)
         circling = task.name == "circling" and settings.controller != "boids"
         school.reset(settings.seed, heading=settings.direction if circling else "random")
+    if grid is not None:
+        _out_of_obstacles(school, grid)
     builtin = controller is None
     if builtin:
         controller = build_controller(settings, task, prior)
@@ -546,6 +580,39 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     if builtin:
         cache = _task_colors(cache, controller, task)
     return cache, controller
+
+
+def obstacle_grid(settings: ShotSettings, cage: CageConfig, species: SpeciesConfig):
+    """The shot's obstacles as (SignedDistanceGrid, ObstacleField), or (None, None) without any; a set that fills
+    the cage is refused."""
+    if not settings.obstacles:
+        return None, None
+    from .sim.obstacles import ObstacleField, SignedDistanceGrid
+
+    grid = SignedDistanceGrid.from_files([o.path for o in settings.obstacles],
+                                         [o.transform() for o in settings.obstacles])
+    rng = np.random.default_rng(0)
+    (hx, _, hz), (bottom, top) = cage.half_extents, cage.bounds_y(species.kind)
+    probe = np.column_stack([rng.uniform(-hx, hx, 4096), rng.uniform(bottom, top, 4096), rng.uniform(-hz, hz, 4096)])
+    probe = probe[cage.side_clearance(probe) > 0]
+    if len(probe) and np.mean(grid.contains(probe)) > MAX_OBSTACLE_SHARE:
+        raise UserError(f"the obstacles fill {100 * np.mean(grid.contains(probe)):.0f} % of the cage: no water is "
+                        "left for the school; scale them down or widen the volume")
+    return grid, ObstacleField(grid)
+
+
+def _out_of_obstacles(school, grid) -> None:
+    """Fish the layout put inside (or against) an obstacle moved out along its normal."""
+    positions = school.pos.to_numpy()
+    lengths = school.body_length.to_numpy()
+    for _ in range(3):
+        dist, grad = grid.sample(positions)
+        need = np.maximum(lengths - dist, 0.0)  # a body length of water around each centre
+        if not need.any():
+            break
+        norm = np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-9)
+        positions = positions + need[:, None] * grad / norm
+    school.pos.from_numpy(positions.astype(np.float32))
 
 
 def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):

@@ -5,6 +5,7 @@
     [[schedule]]    start (s), behaviour (a task), controller (learned | rules | boids), blend (s), seed,
                     direction, speed (m/s, circling), prior (.npz); the first starts at 0 s
     [[predator]]    keys = [[t, x, y, z], ...] (s, m), radius, flight_distance, alert_distance (m), loop
+    [[obstacle]]    mesh (.obj, .stl, .ply, .glb; closed), position = [x, y, z] (m), scale, yaw_deg
 
 Read and checked here into ShotSettings (shot.py runs it); every error names the file, the table and the
 field, and nothing is written. Relative paths are relative to the shot file.
@@ -20,14 +21,15 @@ import numpy as np
 from .config import TASKS, CageConfig, read_toml
 from .controllers.registry import SHOT_CONTROLLERS
 from .errors import UserError
-from .shot import STARTS, PredatorSpec, ScheduleSegment, ShotSettings
+from .shot import STARTS, ObstacleSpec, PredatorSpec, ScheduleSegment, ShotSettings
 
 SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
                "preroll": (int, float), "start": str, "decision_period": int}
 VOLUME_FIELDS = tuple(f.name for f in dataclasses.fields(CageConfig))
 SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior")
 PREDATOR_FIELDS = ("keys", "radius", "flight_distance", "alert_distance", "loop")
-SECTIONS = ("shot", "volume", "schedule", "predator")
+OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg")
+SECTIONS = ("shot", "volume", "schedule", "predator", "obstacle")
 
 
 def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
@@ -50,10 +52,11 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
     _known(volume, VOLUME_FIELDS, f"{where} [volume]")
     segments = _schedule(data.get("schedule"), where, path.parent)
     predators = _predators(data.get("predator", []), where)
+    obstacles = _obstacles(data.get("obstacle", []), where, path.parent)
     first = segments[0]
     settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
                     direction=first.direction, target_speed=first.target_speed, prior=first.prior,
-                    schedule=tuple(segments), predators=tuple(predators))
+                    schedule=tuple(segments), predators=tuple(predators), obstacles=tuple(obstacles))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
         if key in shot:
             settings[key] = shot[key]
@@ -165,4 +168,28 @@ def _predators(items, where: str) -> list[PredatorSpec]:
             raise UserError(f"{label} alert_distance = {alert:g} must exceed flight_distance = {flight:g}")
         out.append(PredatorSpec(keys=tuple(map(tuple, arr)), radius=_number(item, "radius", 0.5, label),
                                 flight_distance=flight, alert_distance=alert, loop=loop))
+    return out
+
+
+def _obstacles(items, where: str, base: Path) -> list[ObstacleSpec]:
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise UserError(f"{where}: write obstacles as [[obstacle]] tables")
+    out = []
+    for n, item in enumerate(items, start=1):
+        label = f"{where} [[obstacle]] #{n}"
+        _known(item, OBSTACLE_FIELDS, label)
+        if not isinstance(item.get("mesh"), str):
+            raise UserError(f"{label} has no mesh; add mesh = \"rock.obj\" (a closed .obj, .stl, .ply or .glb)")
+        mesh = (base / item["mesh"]).resolve()
+        if not mesh.is_file():
+            raise UserError(f"{label} mesh {mesh} does not exist; check the path (relative to the shot file)")
+        position = item.get("position", [0.0, 0.0, 0.0])
+        if not (isinstance(position, list) and len(position) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in position)):
+            raise UserError(f"{label} position = {position!r}: give [x, y, z] in metres")
+        scale = _number(item, "scale", 1.0, label, low=1e-9)
+        yaw = item.get("yaw_deg", 0.0)
+        if not isinstance(yaw, (int, float)) or isinstance(yaw, bool):
+            raise UserError(f"{label} yaw_deg = {yaw!r}: give a number of degrees")
+        out.append(ObstacleSpec(mesh, tuple(float(v) for v in position), scale, float(yaw)))
     return out

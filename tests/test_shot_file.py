@@ -102,3 +102,58 @@ def test_the_example_shot_file_reads():
     settings = load_shot_file(ROOT / "examples" / "shots" / "predator_pass.toml", Path("x.usda"))
     assert [s.task for s in settings.schedule] == ["circling", "alignment"]
     assert settings.predators[0].flight_distance == 1.5 and settings.fish == 50
+
+
+def _body_points(cache):
+    quat = cache.orientations
+    w, x, y, z = (quat[..., k] for k in range(4))
+    forward = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
+    half = 0.5 * cache.body_lengths[None, :, None]
+    return np.stack([cache.positions + half * forward, cache.positions, cache.positions - half * forward], axis=2)
+
+
+@pytest.mark.slow
+def test_the_rock_example_keeps_every_fish_body_out_of_the_rock(tmp_path):
+    from pathlib import Path
+
+    import trimesh
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.shot import obstacle_grid, shot_cage, simulate_shot
+    from cbil_taichi.shotfile import load_shot_file
+
+    settings = load_shot_file(ROOT / "examples" / "shots" / "rock_mill.toml", Path(tmp_path / "x.usda"))
+    cache, _ = simulate_shot(settings)
+    species = load_species(settings.species)
+    grid, _ = obstacle_grid(settings, shot_cage(settings, species), species)
+    points = _body_points(cache)  # [T, N, 3 points, 3]
+    assert grid.distance(points.reshape(-1, 3)).min() > 0.0  # head, middle and tail, every frame, on the grid
+    spec = settings.obstacles[0]
+    rock = trimesh.load(spec.path, force="mesh")
+    rock.apply_transform(spec.transform())
+    frames = np.random.default_rng(0).choice(len(points), 12, replace=False)
+    assert not rock.contains(points[frames].reshape(-1, 3)).any()  # and against the mesh itself
+    near = np.linalg.norm(cache.positions - np.array(spec.position), axis=-1) < 4.0
+    assert near.any()  # the school does pass the rock
+
+
+def _obstacle_shot(tmp_path, mesh_name: str, extra: str = "") -> "Path":
+    return _shot(tmp_path, text=SHOT.format(second="alignment", extra="")
+                 + f'\n[[obstacle]]\nmesh = "{mesh_name}"\n{extra}\n')
+
+
+def test_bad_obstacles_get_one_line_exit_2_and_write_nothing(tmp_path):
+    import trimesh
+
+    broken = trimesh.creation.icosphere(subdivisions=2)
+    broken.update_faces(np.arange(len(broken.faces)) > 3)  # holes
+    broken.export(tmp_path / "open.obj")
+    trimesh.creation.box(extents=(40, 40, 40)).export(tmp_path / "huge.obj")
+    cases = {"missing.obj": "does not exist", "open.obj": "not watertight", "huge.obj": "no water is left"}
+    for name, message in cases.items():
+        out = tmp_path / "shot.usda"
+        result = run_cbil("simulate", _obstacle_shot(tmp_path, name), "--out", out)
+        assert result.returncode == 2, (name, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (name, result.stderr)
+        assert not out.exists()

@@ -1,4 +1,6 @@
-"""Cage geometry as Taichi functions: clearance to the walls, projection inside, avoidance push.
+"""Cage geometry as Taichi functions: clearance to the walls, projection inside, avoidance push, with the
+obstacles inside the cage (sim/obstacles.py) in all three: one clearance for the clamp, the observation, the
+bio reward and the rule controllers' avoidance. Without obstacles their code is compiled out.
 
 Shapes: a box, a vertical cylinder, or a ring (a cylinder with a cylindrical island at its centre: an
 annular corridor, whose inner wall counts as a side wall everywhere the outer one does).
@@ -19,8 +21,12 @@ from ..config import CageConfig
 class CageGeometry:
     """Box, vertical cylinder or ring, centred on x = z = 0, top at y = 0, bottom at y = -depth."""
 
-    def __init__(self, cage: CageConfig, kind: str = "fish", planar: bool = False):
+    def __init__(self, cage: CageConfig, kind: str = "fish", planar: bool = False, obstacles=None):
+        from .obstacles import ObstacleField
+
         self.config = cage
+        self.obstacles = obstacles if obstacles is not None else ObstacleField.empty()
+        self.has_obstacles = bool(self.obstacles.active)
         self.is_cylinder = cage.is_round  # the outer side wall is a circle (cylinder or ring)
         self.is_ring = cage.shape == "ring"
         hx, _, hz = cage.half_extents
@@ -84,6 +90,11 @@ class CageGeometry:
             if d_bottom < dist:
                 dist = d_bottom
                 normal = ti.Vector([0.0, 1.0, 0.0])
+        if ti.static(self.has_obstacles):
+            d_obs, n_obs = self.obstacles.distance(p)
+            if d_obs < dist:
+                dist = d_obs
+                normal = n_obs
         return dist, normal
 
     @ti.func
@@ -113,6 +124,8 @@ class CageGeometry:
         else:
             q[0] = ti.min(ti.max(q[0], -self.half_x + margin), self.half_x - margin)
             q[2] = ti.min(ti.max(q[2], -self.half_z + margin), self.half_z - margin)
+        if ti.static(self.has_obstacles):
+            q = self.obstacles.push_out(q, margin)
         return q
 
     @ti.func
@@ -155,4 +168,6 @@ class CageGeometry:
             if d_bottom < look:
                 w = 1.0 - ti.max(d_bottom, 0.0) / look
                 push[1] += w * w
+        if ti.static(self.has_obstacles):
+            push += self.obstacles.avoidance(p, look)
         return push

@@ -69,8 +69,9 @@ class School:
     """Fields for ``sim.num_envs * sim.num_agents`` agents; agent i lives in env i // num_agents."""
 
     def __init__(self, species: SpeciesConfig, cage: CageConfig, sim: SimConfig,
-                 neighbour_radius: float | None = None):
-        """``neighbour_radius`` overrides the species' perception radius (a task may look further)."""
+                 neighbour_radius: float | None = None, obstacles=None):
+        """``neighbour_radius`` overrides the species' perception radius (a task may look further); ``obstacles``
+        (a sim/obstacles.ObstacleField) are meshes inside the cage that every fish's body keeps out of."""
         self.species = species
         self.cage_config = cage
         self.glancing_sin = float(math.sin(math.radians(cage.glancing_deg)))
@@ -81,7 +82,7 @@ class School:
         self.bird = species.kind == "bird"
         self.flying = species.flying
         self.walking = species.walking
-        self.cage = CageGeometry(cage, species.kind, planar=self.walking)
+        self.cage = CageGeometry(cage, species.kind, planar=self.walking, obstacles=obstacles)
         self.num_envs = sim.num_envs
         self.agents_per_env = sim.num_agents
         self.num_agents = sim.num_envs * sim.num_agents
@@ -441,7 +442,13 @@ class School:
             self.quat[i] = quat_from_angles(yaw, pitch)
             p = self.pos[i] + v * self.dt * f
             if ti.static(not self.training):
-                p = self.cage.clamp_inside(p, WALL_MARGIN_BL * self.body_length[i])
+                margin = WALL_MARGIN_BL * self.body_length[i]
+                if ti.static(self.cage.has_obstacles):  # head and tail too, not only the centre
+                    for end in ti.static((0.5, -0.5)):
+                        d, n = self.cage.obstacles.distance(p + end * self.body_length[i] * f)
+                        if d < margin:
+                            p += (margin - d) * n
+                p = self.cage.clamp_inside(p, margin)
             self.pos[i] = p
 
     @ti.func
