@@ -280,8 +280,8 @@ def test_a_real_two_trial_sweep_trains_evaluates_and_tabulates(tmp_path):
     path = _write(tmp_path, sweep="max_concurrent = 2", train="checkpoint-seconds = 5",
                   rest='[[evaluate]]\ncommand = "evaluate"\nepisodes = 1\nseconds = 2\nfish = 4\nspecies = "zebrafish"')
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "cbil_taichi.cli", "sweep", str(path), "--out", str(out), "--cpus",
-                           "2"], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, "-m", "cbil_taichi.cli", "sweep", str(path), "--out", "out", "--cpus", "2"],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)  # a relative --out
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "trials: 2 finished" in proc.stdout
     rows = _csv(out / "results.csv")

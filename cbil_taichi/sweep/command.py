@@ -31,7 +31,7 @@ def run(args) -> int:
 
     spec = load_sweep(args.sweep)
     trials = spec.expand()
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # the trials run in Ray workers whose working folder is Tune's, not ours
     if args.dry_run:
         parser = train_parser()
         print(f"sweep {spec.name}: {len(trials)} trials, each {spec.cpus:g} CPU and {spec.threads} thread(s)"

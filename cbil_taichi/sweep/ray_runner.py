@@ -227,6 +227,7 @@ def run_trials(spec, trials: list, out: Path, address: str | None = None, cpus: 
     ray, tune = import_ray()
     if not trials:
         return {}
+    out = Path(out).resolve()  # Ray's workers run in Tune's folders: every path they get must be absolute
     by_id = {t.id: t for t in trials}
     with ray_instance(out, address, cpus):
         progress = _Progress(bar, seen if seen is not None else {}, len(trials)) if bar is not None else None
