@@ -143,13 +143,19 @@ def _schedule(items, where: str, base: Path) -> list[ScheduleSegment]:
     return segments
 
 
-def _predators(items, where: str) -> list[PredatorSpec]:
+def _tables(items, where: str, name: str, fields):
+    """(label, table) of each ``[[name]]`` table, its fields checked against ``fields``."""
     if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
-        raise UserError(f"{where}: write predators as [[predator]] tables")
-    out = []
+        raise UserError(f"{where}: write {name}s as [[{name}]] tables")
     for n, item in enumerate(items, start=1):
-        label = f"{where} [[predator]] #{n}"
-        _known(item, PREDATOR_FIELDS, label)
+        label = f"{where} [[{name}]] #{n}"
+        _known(item, fields, label)
+        yield label, item
+
+
+def _predators(items, where: str) -> list[PredatorSpec]:
+    out = []
+    for label, item in _tables(items, where, "predator", PREDATOR_FIELDS):
         keys = item.get("keys")
         try:
             arr = np.asarray(keys, np.float64)
@@ -172,12 +178,8 @@ def _predators(items, where: str) -> list[PredatorSpec]:
 
 
 def _obstacles(items, where: str, base: Path) -> list[ObstacleSpec]:
-    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
-        raise UserError(f"{where}: write obstacles as [[obstacle]] tables")
     out = []
-    for n, item in enumerate(items, start=1):
-        label = f"{where} [[obstacle]] #{n}"
-        _known(item, OBSTACLE_FIELDS, label)
+    for label, item in _tables(items, where, "obstacle", OBSTACLE_FIELDS):
         if not isinstance(item.get("mesh"), str):
             raise UserError(f"{label} has no mesh; add mesh = \"rock.obj\" (a closed .obj, .stl, .ply or .glb)")
         mesh = (base / item["mesh"]).resolve()
