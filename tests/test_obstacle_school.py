@@ -38,9 +38,9 @@ def _deepest(tmp_path, controller_name: str, with_rock: bool) -> float:
     school.set_state(positions, yaw=yaw, pitch=np.zeros(n), speeds=np.full(n, tuna.max_speed))
     controller = ZeroController() if controller_name == "zeros" else rule_controller(controller_name)
     cache = record(school, controller, 8.0, fps=30)
-    quat = cache.orientations
-    w, x, y, z = (quat[..., k] for k in range(4))
-    forward = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
+    from cbil_taichi.sim.orientation import rotate_np
+
+    forward = rotate_np(cache.orientations, np.array([1.0, 0.0, 0.0]))
     half = 0.5 * cache.body_lengths[None, :, None]
     points = np.concatenate([cache.positions + half * forward, cache.positions, cache.positions - half * forward])
     return float(np.max(RADIUS - np.linalg.norm(points - CENTRE, axis=-1)))

@@ -105,9 +105,9 @@ def test_the_example_shot_file_reads():
 
 
 def _body_points(cache):
-    quat = cache.orientations
-    w, x, y, z = (quat[..., k] for k in range(4))
-    forward = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
+    from cbil_taichi.sim.orientation import rotate_np
+
+    forward = rotate_np(cache.orientations, np.array([1.0, 0.0, 0.0]))
     half = 0.5 * cache.body_lengths[None, :, None]
     return np.stack([cache.positions + half * forward, cache.positions, cache.positions - half * forward], axis=2)
 

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from ..sim.orientation import forward_from_angles_np
 from .layer import smoothstep
 from .rules import steer_actions
 
@@ -113,11 +114,10 @@ class AbnormalFish:
             away = steer_actions(school, offset, np.full(len(idx), species.max_speed), rows=idx)
             out[idx] = (1 - w[:, None]) * out[idx] + w[:, None] * away
         elif self.behaviour == "lethargic":
-            slow = np.full(len(school.speed.to_numpy()), self.speed_fraction * _cruise(species))
-            pitch = np.full(len(slow), -math.radians(self.sink_pitch_deg))
-            forward = np.stack([np.cos(school.yaw.to_numpy()) * np.cos(pitch), np.sin(pitch),
-                                -np.sin(school.yaw.to_numpy()) * np.cos(pitch)], axis=1)
-            drift = steer_actions(school, forward, slow)[idx]
+            slow = np.full(len(idx), self.speed_fraction * _cruise(species))
+            ahead_and_down = forward_from_angles_np(school.yaw.to_numpy()[idx],
+                                                    np.full(len(idx), -math.radians(self.sink_pitch_deg)))
+            drift = steer_actions(school, ahead_and_down, slow, rows=idx)
             out[idx, 0] = drift[:, 0]
             out[idx, 1] = self.turn_fraction * actions[idx, 1]
             out[idx, 2] = drift[:, 2]

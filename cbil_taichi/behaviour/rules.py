@@ -61,13 +61,17 @@ class PredatorFlight:
         w = smoothstep((alert - dist) / max(alert - self.flight_distance, 1e-6))
         if not w.any():
             return actions
+        rows = np.flatnonzero(w)  # only the fish near the predator steer away
         heading = self.path.velocity(t)[:3]
         norm = np.linalg.norm(heading)
-        away = offset / np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-6)
+        away = offset[rows] / np.maximum(np.linalg.norm(offset[rows], axis=1, keepdims=True), 1e-6)
         if norm > 1e-6:
             v = heading / norm
             ahead = np.clip(away @ v, 0.0, None)  # fish in front: out of the path, not along it
             away = away - ahead[:, None] * v[None, :]
         away = away * np.array([1.0, self.vertical_share, 1.0])
-        flee = steer_actions(school, away, np.full(len(positions), school.species.max_speed))
-        return ((1.0 - w[:, None]) * actions + w[:, None] * flee).astype(np.float32)
+        flee = steer_actions(school, away, np.full(len(rows), school.species.max_speed), rows=rows)
+        out = np.array(actions, np.float32)
+        wr = w[rows, None]
+        out[rows] = (1.0 - wr) * out[rows] + wr * flee
+        return out
