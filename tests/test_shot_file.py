@@ -137,7 +137,7 @@ def test_the_rock_example_keeps_every_fish_body_out_of_the_rock(tmp_path):
     assert near.any()  # the school does pass the rock
 
 
-def _obstacle_shot(tmp_path, mesh_name: str, extra: str = "") -> "Path":
+def _obstacle_shot(tmp_path, mesh_name: str, extra: str = ""):
     return _shot(tmp_path, text=SHOT.format(second="alignment", extra="")
                  + f'\n[[obstacle]]\nmesh = "{mesh_name}"\n{extra}\n')
 
