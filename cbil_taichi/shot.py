@@ -50,6 +50,35 @@ class ScheduleSegment:
     direction: str = "clockwise"
     target_speed: float = 1.1
     prior: Path | None = None
+    path: str | None = None
+    """The name of a PathSpec the school streams along in this segment (behaviour/paths.py PathFollow)."""
+    target: tuple | None = None
+    """(time s, x, y, z m) rows: a keyframed point the school gathers at in this segment (TargetSeek)."""
+    target_radius: float = 2.0
+    """Fish nearer the target than this (m) are left to the segment's controller."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PathSpec:
+    """A path a school streams along (a shot file's ``[path]``; behaviour/paths.py)."""
+
+    name: str
+    points: tuple
+    """(x, y, z) rows in metres, in the direction of travel."""
+    closed: bool = False
+    """Join the last point to the first and loop."""
+    speed: float = 1.0
+    """m/s, within the species' speed range."""
+    width: float = 4.0
+    """The stream's full width, m."""
+    follow: float = 0.6
+    """Weight of the path steering against the segment's controller, 0-1."""
+
+    def rule(self):
+        from .behaviour.paths import Path as PolylinePath, PathFollow
+
+        return PathFollow(PolylinePath(self.points, closed=self.closed), speed=self.speed, width=self.width,
+                          follow=self.follow)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,6 +184,8 @@ class ShotSettings:
     ``direction`` and ``target_speed`` to its first segment's, for the layout."""
     predators: tuple = ()
     """PredatorSpecs the school flees; each exported as a point set ``predator_<i>`` to attach a model to."""
+    paths: tuple = ()
+    """PathSpecs that schedule segments name (``ScheduleSegment.path``)."""
     obstacles: tuple = ()
     """ObstacleSpecs: meshes inside the cage that every fish's head, middle and tail keep out of, and that the
     rules, the priors' observation and the clamp see as walls (one clearance)."""
@@ -494,9 +525,10 @@ def _duration(s: float) -> str:
 def simulate_shot(settings: ShotSettings, controller=None):
     """Simulate a shot without writing anything; returns (AnimationCache, the controller that ran).
 
-    ``controller`` replaces the one ``settings.controller`` names: any object with ``bind(school)``
-    and ``act(school)`` (see controllers/base.py), run through the same layout, preroll and
-    recording as a shot's own controller (tests use this to run a do-nothing controller).
+    ``controller`` replaces the one ``settings.controller`` names, and a shot file's schedule and predators
+    with it: any object with ``bind(school)`` and ``act(school)`` (see controllers/base.py), run through the
+    same layout, preroll and recording as a shot's own controller (checks use this to run a do-nothing
+    controller).
     """
     species, task, prior = _check(settings, need_prior=controller is None)
     return _simulate(settings, species, task, prior, controller)
@@ -557,13 +589,15 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
         # a circling shot starts already swimming round (a user wants circling from the first frame)
         circling = task.name == "circling" and settings.controller != "boids"
         school.reset(settings.seed, heading=settings.direction if circling else "random")
+    if settings.schedule and settings.schedule[0].path is not None:
+        _on_path(school, settings, species)
     if grid is not None:
         _out_of_obstacles(school, grid)
     builtin = controller is None
     if builtin:
         controller = build_controller(settings, task, prior)
     extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
-    if settings.schedule or settings.predators:
+    if builtin and (settings.schedule or settings.predators):
         controller, predator_points = _behaviour_layer(settings, species, controller)
         extra.update(predator_points)
     from .progress import progress_bar
@@ -601,6 +635,18 @@ def obstacle_grid(settings: ShotSettings, cage: CageConfig, species: SpeciesConf
     return grid, ObstacleField(grid)
 
 
+def _on_path(school, settings: ShotSettings, species: SpeciesConfig) -> None:
+    """A shot that starts on a path starts as a school at the path's start, headed along it."""
+    from .behaviour.paths import Path as PolylinePath, path_layout
+
+    spec = next(p for p in settings.paths if p.name == settings.schedule[0].path)
+    rng = np.random.default_rng([settings.seed, 7])
+    positions, yaw, pitch = path_layout(PolylinePath(spec.points, closed=spec.closed),
+                                        school.body_length.to_numpy(), spec.width, rng)
+    speeds = np.full(len(yaw), np.clip(spec.speed, *species.speed_range))
+    school.place(positions, yaw, np.clip(pitch, -school.pitch_limit, school.pitch_limit), speeds)
+
+
 def _out_of_obstacles(school, grid) -> None:
     """Fish the layout put inside (or against) an obstacle moved out along its normal."""
     positions = school.pos.to_numpy()
@@ -618,16 +664,31 @@ def _out_of_obstacles(school, grid) -> None:
 def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):
     """The shot's schedule and predators as one BehaviourLayer (the first segment's controller is ``first``, made
     by the caller as a single-behaviour shot's); returns it and the predators' recorded points."""
+    from .behaviour.keyframes import Keyframes
     from .behaviour.layer import BehaviourLayer, Segment
+    from .behaviour.paths import TargetSeek
     from .behaviour.rules import PredatorFlight
 
-    segments = [Segment(0.0, first, name=settings.task)]
-    for seg in settings.schedule[1:]:
+    paths = {p.name: p for p in settings.paths}
+
+    def segment_rules(seg: ScheduleSegment) -> tuple:
+        rules = []
+        if seg.path is not None:
+            rules.append(paths[seg.path].rule())
+        if seg.target is not None:
+            keys = np.asarray(seg.target, np.float64)
+            rules.append(TargetSeek(Keyframes(keys[:, 0], keys[:, 1:4]), radius=seg.target_radius))
+        return tuple(rules)
+
+    schedule = settings.schedule or (ScheduleSegment(0.0, settings.task),)
+    segments = [Segment(0.0, first, name=settings.task, rules=segment_rules(schedule[0]))]
+    for seg in schedule[1:]:
         task = TaskConfig(name=seg.task, direction=seg.direction, min_target_speed=seg.target_speed,
                           max_target_speed=seg.target_speed)
         prior = _segment_prior(seg, species, settings) if seg.controller == "learned" else None
         one = dataclasses.replace(settings, controller=seg.controller, seed=seg.seed)
-        segments.append(Segment(seg.start, build_controller(one, task, prior), blend=seg.blend, name=seg.task))
+        segments.append(Segment(seg.start, build_controller(one, task, prior), blend=seg.blend, name=seg.task,
+                                rules=segment_rules(seg)))
     rules = [PredatorFlight(p.path(), radius=p.radius, flight_distance=p.flight_distance,
                             alert_distance=p.alert_distance) for p in settings.predators]
     layer = BehaviourLayer(segments, rules, start_time=-settings.preroll)

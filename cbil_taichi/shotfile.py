@@ -3,7 +3,10 @@
     [shot]          species, fish, seconds, fps, seed, preroll, start, decision_period
     [volume]        the cage: shape (box, cylinder, ring), width, length, depth, inner_width (m), surface
     [[schedule]]    start (s), behaviour (a task), controller (learned | rules | boids), blend (s), seed,
-                    direction, speed (m/s, circling), prior (.npz); the first starts at 0 s
+                    direction, speed (m/s, circling), prior (.npz), path (a [path]'s name), target =
+                    [[t, x, y, z], ...] (a keyframed point to gather at), target_radius (m); the first starts at 0 s
+    [path]          name, points = [[x, y, z], ...] (m, in the direction of travel), closed, speed (m/s),
+                    width (m), follow (0-1); [[path]] for several, each with its own name
     [[predator]]    keys = [[t, x, y, z], ...] (s, m), radius, flight_distance, alert_distance (m), loop
     [[obstacle]]    mesh (.obj, .stl, .ply, .glb; closed), position = [x, y, z] (m), scale, yaw_deg
 
@@ -21,15 +24,17 @@ import numpy as np
 from .config import TASKS, CageConfig, read_toml
 from .controllers.registry import SHOT_CONTROLLERS
 from .errors import UserError
-from .shot import STARTS, ObstacleSpec, PredatorSpec, ScheduleSegment, ShotSettings
+from .shot import STARTS, ObstacleSpec, PathSpec, PredatorSpec, ScheduleSegment, ShotSettings
 
 SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
                "preroll": (int, float), "start": str, "decision_period": int}
 VOLUME_FIELDS = tuple(f.name for f in dataclasses.fields(CageConfig))
-SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior")
+SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior", "path", "target",
+                  "target_radius")
+PATH_FIELDS = ("name", "points", "closed", "speed", "width", "follow")
 PREDATOR_FIELDS = ("keys", "radius", "flight_distance", "alert_distance", "loop")
 OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg")
-SECTIONS = ("shot", "volume", "schedule", "predator", "obstacle")
+SECTIONS = ("shot", "volume", "schedule", "path", "predator", "obstacle")
 
 
 def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
@@ -50,13 +55,15 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
         raise UserError(f"{where} [shot] start = {shot['start']!r}: give one of {', '.join(STARTS)}")
     volume = _table(data, "volume", where)
     _known(volume, VOLUME_FIELDS, f"{where} [volume]")
-    segments = _schedule(data.get("schedule"), where, path.parent)
+    paths = _paths(data.get("path", []), where)
+    segments = _schedule(data.get("schedule"), where, path.parent, {p.name for p in paths})
     predators = _predators(data.get("predator", []), where)
     obstacles = _obstacles(data.get("obstacle", []), where, path.parent)
     first = segments[0]
     settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
                     direction=first.direction, target_speed=first.target_speed, prior=first.prior,
-                    schedule=tuple(segments), predators=tuple(predators), obstacles=tuple(obstacles))
+                    schedule=tuple(segments), paths=tuple(paths), predators=tuple(predators),
+                    obstacles=tuple(obstacles))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
         if key in shot:
             settings[key] = shot[key]
@@ -100,7 +107,7 @@ def _number(table: dict, key: str, default, where: str, low: float = 0.0):
     return float(value)
 
 
-def _schedule(items, where: str, base: Path) -> list[ScheduleSegment]:
+def _schedule(items, where: str, base: Path, path_names=frozenset()) -> list[ScheduleSegment]:
     if items is None:
         raise UserError(f"{where}: no [[schedule]]; add one, e.g. [[schedule]] start = 0, behaviour = \"circling\"")
     if not isinstance(items, list) or not items or not all(isinstance(i, dict) for i in items):
@@ -130,9 +137,21 @@ def _schedule(items, where: str, base: Path) -> list[ScheduleSegment]:
                 raise UserError(f"{label} prior {prior} does not exist; check the path (relative to the shot file)")
         if "start" not in item and n > 1:
             raise UserError(f"{label} has no start; add start = seconds from the first frame")
-        segments.append(ScheduleSegment(start=_number(item, "start", 0.0, label), task=task, controller=controller, blend=_number(item, "blend", 0.0, label),
-                                        seed=seed, direction=direction,
-                                        target_speed=_number(item, "speed", 1.1, label, low=1e-6), prior=prior))
+        path_name = item.get("path")
+        if path_name is not None and path_name not in path_names:
+            known = ", ".join(sorted(path_names)) or "none: add a [path] table"
+            raise UserError(f"{label} path = {path_name!r}: no [path] of that name (known: {known})")
+        target = None
+        if "target" in item:
+            if task == "circling":
+                raise UserError(f"{label} target: circling goes round the cage's centre (its prior was trained "
+                                "so); gather at a moving point with behaviour = \"aggregation\"")
+            target = _keys(item["target"], f"{label} target", "[[0, 0, -4, 0], [10, 3, -4, 2]]")
+        segments.append(ScheduleSegment(start=_number(item, "start", 0.0, label), task=task, controller=controller,
+                                        blend=_number(item, "blend", 0.0, label), seed=seed, direction=direction,
+                                        target_speed=_number(item, "speed", 1.1, label, low=1e-6), prior=prior,
+                                        path=path_name, target=target,
+                                        target_radius=_number(item, "target_radius", 2.0, label, low=1e-6)))
     starts = [s.start for s in segments]
     if starts[0] != 0.0:
         raise UserError(f"{where} [[schedule]] #1 start = {starts[0]:g}: the first segment starts at 0")
@@ -153,18 +172,60 @@ def _tables(items, where: str, name: str, fields):
         yield label, item
 
 
+def _rows(value, width: int):
+    """``value`` as a finite float array [n, width] with n >= 1, or None."""
+    try:
+        arr = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        return None
+    if arr.ndim != 2 or arr.shape[1] != width or len(arr) == 0 or not np.isfinite(arr).all():
+        return None
+    return arr
+
+
+def _keys(value, label: str, example: str) -> tuple:
+    """Keyframe rows (time s, x, y, z m) with increasing times."""
+    arr = _rows(value, 4)
+    if arr is None:
+        raise UserError(f"{label}: give rows [time s, x, y, z m], e.g. {example}")
+    if np.any(np.diff(arr[:, 0]) <= 0):
+        raise UserError(f"{label}: the times must increase")
+    return tuple(map(tuple, arr))
+
+
+def _paths(items, where: str) -> list[PathSpec]:
+    if isinstance(items, dict):  # one [path]: its name defaults to "path"
+        items = [{"name": "path", **items}]
+    out = []
+    for label, item in _tables(items, where, "path", PATH_FIELDS):
+        name = item.get("name")
+        if not isinstance(name, str) or not name:
+            raise UserError(f"{label} has no name; add name = \"reef\" and path = \"reef\" in the segments that use it")
+        if any(p.name == name for p in out):
+            raise UserError(f"{label} name = {name!r}: another path has that name; give each its own")
+        points = _rows(item.get("points"), 3)
+        if points is None or len(points) < 2:
+            raise UserError(f"{label} points: give at least two [x, y, z] rows in metres, in the direction of travel")
+        closed = item.get("closed", False)
+        if not isinstance(closed, bool):
+            raise UserError(f"{label} closed = {closed!r}: give true (a loop) or false")
+        follow = _number(item, "follow", 0.6, label)
+        if follow > 1.0:
+            raise UserError(f"{label} follow = {follow:g}: give a weight from 0 to 1")
+        try:
+            spec = PathSpec(name, tuple(map(tuple, points)), closed=closed, speed=_number(item, "speed", 1.0, label, 1e-6),
+                            width=_number(item, "width", 4.0, label, 1e-6), follow=follow)
+            spec.rule()
+        except ValueError as exc:
+            raise UserError(f"{label} points: {exc}") from None
+        out.append(spec)
+    return out
+
+
 def _predators(items, where: str) -> list[PredatorSpec]:
     out = []
     for label, item in _tables(items, where, "predator", PREDATOR_FIELDS):
-        keys = item.get("keys")
-        try:
-            arr = np.asarray(keys, np.float64)
-        except (TypeError, ValueError):
-            arr = np.zeros((0,))
-        if arr.ndim != 2 or arr.shape[1] != 4 or len(arr) == 0 or not np.isfinite(arr).all():
-            raise UserError(f"{label} keys: give rows [time s, x, y, z m], e.g. keys = [[0, -10, -4, 0], [20, 10, -4, 0]]")
-        if np.any(np.diff(arr[:, 0]) <= 0):
-            raise UserError(f"{label} keys: the times must increase")
+        arr = np.asarray(_keys(item.get("keys"), f"{label} keys", "[[0, -10, -4, 0], [20, 10, -4, 0]]"))
         loop = item.get("loop", False)
         if not isinstance(loop, bool):
             raise UserError(f"{label} loop = {loop!r}: give true or false")

@@ -14,33 +14,13 @@ import pytest
 
 from cbil_taichi.controllers.base import ZeroController
 from cbil_taichi.errors import UserError
+from cbil_taichi.metrics.segments import circling_fraction
 from cbil_taichi.shot import ShotSettings, simulate_shot
-
-DIRECTION_SIGN = {"clockwise": -1, "counterclockwise": 1}
-"""Sign of the angular momentum about the vertical (+Y) cage axis for each direction seen from above."""
 
 CHECK_FISH = 300
 CHECK_SECONDS = 8.0
 """Shot length after the 1 s preroll: the last 5 s (4 s to 9 s of simulation) follow the prior's
 turn-in from the training start (at least 95 % of fish turning the commanded way after about 3 s)."""
-
-
-def circling_fraction(positions: np.ndarray, fps: float, direction: str, window_seconds: float = 5.0) -> float:
-    """Fraction of fish circling ``direction`` over the last ``window_seconds`` of a shot.
-
-    ``positions`` [T, N, 3] world positions (Y up, cage axis at x = z = 0), sampled at ``fps``.
-    A fish counts when its angular momentum about the cage axis, summed over the window, has the
-    sign of the commanded direction (negative for clockwise seen from above).
-    """
-    positions = np.asarray(positions, np.float64)
-    frames = int(round(window_seconds * fps)) + 1
-    if positions.ndim != 3 or positions.shape[-1] != 3 or len(positions) < frames:
-        raise ValueError(f"need [T >= {frames}, N, 3] positions for a {window_seconds:g} s window "
-                         f"at {fps:g} fps, got {positions.shape}")
-    p = positions[-frames:]
-    v = np.diff(p, axis=0)
-    lz = p[1:, :, 2] * v[:, :, 0] - p[1:, :, 0] * v[:, :, 2]
-    return float(np.mean(np.sign(lz.sum(axis=0)) == DIRECTION_SIGN[direction]))
 
 
 def training_start_fraction(direction: str, controller=None, seed: int = 0,

@@ -74,6 +74,11 @@ BAD = {
                                         "flight_distance = 2\nalert_distance = 1"), "must exceed flight_distance"),
     "bad volume": (SHOT.format(second="alignment", extra="") + "\n[volume]\nshape = \"sphere\"\n", "[volume]"),
     "missing prior": (SHOT.format(second="alignment", extra="prior = \"nope.npz\""), "nope.npz does not exist"),
+    "unknown path": (SHOT.format(second="alignment", extra="path = \"reef\""), "no [path] of that name"),
+    "path without points": (SHOT.format(second="alignment", extra="") + "\n[path]\nspeed = 1\n", "points: give at least two"),
+    "moving circling centre": (SHOT.format(second="circling", extra="target = [[0, 0, -4, 0], [4, 2, -4, 0]]"),
+                               "circling goes round the cage's centre"),
+    "bad target": (SHOT.format(second="aggregation", extra="target = [[0, 0, -4]]"), "target: give rows"),
 }
 
 
@@ -105,11 +110,9 @@ def test_the_example_shot_file_reads():
 
 
 def _body_points(cache):
-    from cbil_taichi.sim.orientation import rotate_np
+    from cbil_taichi.metrics.segments import body_points
 
-    forward = rotate_np(cache.orientations, np.array([1.0, 0.0, 0.0]))
-    half = 0.5 * cache.body_lengths[None, :, None]
-    return np.stack([cache.positions + half * forward, cache.positions, cache.positions - half * forward], axis=2)
+    return body_points(cache.positions, cache.orientations, cache.body_lengths)
 
 
 @pytest.mark.slow

@@ -29,12 +29,21 @@ def smoothstep(x):
 
 @dataclasses.dataclass
 class Segment:
-    """From ``start`` seconds on, ``controller`` drives the school, blended in over ``blend`` seconds."""
+    """From ``start`` seconds on, ``controller`` drives the school, blended in over ``blend`` seconds; the
+    segment's own ``rules`` (a path to stream along, a point to gather at: paths.py) act on its actions before
+    the blend, so that they blend in and out with it."""
 
     start: float
     controller: Controller
     blend: float = 0.0
     name: str = ""
+    rules: tuple = ()
+
+    def act(self, school, t: float) -> np.ndarray:
+        actions = np.asarray(self.controller.act(school), np.float32)
+        for rule in self.rules:
+            actions = rule.apply(school, actions, t)
+        return actions
 
 
 class BehaviourLayer(Controller):
@@ -59,6 +68,8 @@ class BehaviourLayer(Controller):
         super().bind(school)
         for segment in self.segments:
             segment.controller.bind(school)
+            for rule in segment.rules:
+                rule.bind(school)
         for rule in self.rules:
             rule.bind(school)
         self.steps = 0
@@ -87,10 +98,10 @@ class BehaviourLayer(Controller):
     def act(self, school) -> np.ndarray:
         t = self.time
         k = self.segment_at(t)
-        actions = np.asarray(self.segments[k].controller.act(school), np.float32)
+        actions = self.segments[k].act(school, t)
         w = self.blend_weight(t)
         if w < 1.0:
-            before = np.asarray(self.segments[k - 1].controller.act(school), np.float32)
+            before = self.segments[k - 1].act(school, t)
             actions = (1.0 - w) * before + w * actions
         for rule in self.rules:
             actions = rule.apply(school, actions, t)

@@ -31,7 +31,7 @@ def steer_actions(school, desired: np.ndarray, desired_speed: np.ndarray, rows=N
 class PredatorFlight:
     """Fish that come within ``alert_distance`` of a predator's surface (its centre on ``path``, ``radius``
     around it) turn away and speed up to the species' top speed: their weight rises smoothly from 0 at the
-    alert distance to 1 at ``flight_distance``, the distance they keep. They escape away from the predator and
+    alert distance to 1 halfway to ``flight_distance``, the distance they keep. They escape away from the predator and
     out of its path (its direction of travel taken out of the escape: the school opens sideways, the
     'fountain' of fish schools), mostly in the horizontal (``vertical_share`` of the vertical offset); the
     controller closes the school again behind it. ``alert_distance`` defaults to twice the flight distance."""
@@ -58,7 +58,9 @@ class PredatorFlight:
         offset = positions - centre[None, :]
         dist = np.linalg.norm(offset, axis=1) - self.radius
         alert = self.alert_distance if self.alert_distance is not None else 2.0 * self.flight_distance
-        w = smoothstep((alert - dist) / max(alert - self.flight_distance, 1e-6))
+        # full flight from halfway between the alert and the flight distance: a fish turning at the species'
+        # rate needs the rest of the band to clear the predator's path
+        w = smoothstep(2.0 * (alert - dist) / max(alert - self.flight_distance, 1e-6))
         if not w.any():
             return actions
         rows = np.flatnonzero(w)  # only the fish near the predator steer away

@@ -192,6 +192,15 @@ class School:
                          pitch.astype(np.float32), speed.astype(np.float32))
         self._find_neighbours()
 
+    def place(self, positions: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, speeds: np.ndarray) -> None:
+        """Move every agent to ``positions`` [M, 3] facing ``yaw`` and ``pitch`` [M] at ``speeds`` [M], keeping
+        their sizes and looks (a shot's own layout: a school at the start of its path)."""
+        m = self.num_agents
+        self._write_rows(np.arange(m, dtype=np.int32), np.asarray(positions, np.float32).reshape(m, 3),
+                         np.asarray(yaw, np.float32).reshape(m), np.asarray(pitch, np.float32).reshape(m),
+                         np.asarray(speeds, np.float32).reshape(m))
+        self._find_neighbours()
+
     def respawn(self, agents, rng: np.random.Generator, tries: int = 64) -> None:
         """Move ``agents`` to free random places in their environment, with random headings (the
         paper's collision ends the agent's episode; it starts again elsewhere). Call
