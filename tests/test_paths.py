@@ -91,3 +91,24 @@ def test_a_school_streams_along_a_bent_path_and_fails_the_check_when_it_ignores_
     followed, ignored = results[spec.follow], results[0.0]
     assert followed["polarisation"] >= 0.8 and followed["path_distance"] < 0.5 * spec.width, followed
     assert ignored["path_distance"] >= 0.5 * spec.width, ignored  # swimming straight on leaves the bent path
+
+
+def test_a_keyframed_target_turns_the_fish_far_from_it_and_leaves_the_near_ones_alone():
+    from cbil_taichi.behaviour.keyframes import Keyframes
+    from cbil_taichi.behaviour.paths import TargetSeek
+    from cbil_taichi.config import CageConfig, SimConfig, load_species
+    from cbil_taichi.runtime import init_taichi
+    from cbil_taichi.sim.school import School
+
+    init_taichi()
+    school = School(load_species("tuna"), CageConfig(), SimConfig(num_agents=3, seed=0))
+    school.reset(0)
+    # heading +X, the target moving from (0, -4, 0) at 0 s to (0, -4, 4) at 10 s: at 5 s it is at z = 2
+    school.set_state(np.array([[0.0, -4.0, 1.5], [-4.0, -4.0, 2.0], [0.0, -4.0, -4.0]]), yaw=np.zeros(3),
+                     pitch=np.zeros(3), speeds=np.full(3, 1.0))
+    rule = TargetSeek(Keyframes([0.0, 10.0], [[0.0, -4.0, 0.0], [0.0, -4.0, 4.0]]), radius=2.0)
+    rule.bind(school)
+    out = rule.apply(school, np.zeros((3, 3), np.float32), 5.0)
+    assert np.all(out[0] == 0)  # 0.5 m from the target: left to the controller
+    assert out[1, 1] == pytest.approx(0.0, abs=1e-6)  # straight behind it, heading at it: no turn
+    assert out[2, 1] < 0  # the target is 6 m to its left (+Z): a clockwise turn seen from above (yaw down)
