@@ -44,7 +44,7 @@ def checks(settings, cache) -> dict:
 
     from cbil_taichi.behaviour.paths import Path as PolylinePath
     from cbil_taichi.config import load_species
-    from cbil_taichi.metrics.segments import (body_points, circling_fraction, predator_statistics,
+    from cbil_taichi.behaviour.checks import (body_points, circling_fraction, predator_statistics,
                                               stream_statistics, transition_smoothness)
     from cbil_taichi.shot import obstacle_grid, shot_cage
 

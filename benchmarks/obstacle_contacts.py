@@ -28,7 +28,7 @@ def main() -> int:
     args = ap.parse_args()
     from cbil_taichi.config import load_species
     from cbil_taichi.controllers.base import ZeroController
-    from cbil_taichi.metrics.segments import body_points
+    from cbil_taichi.behaviour.checks import body_points
     from cbil_taichi.runtime import init_taichi
     from cbil_taichi.shot import obstacle_grid, shot_cage, simulate_shot
     from cbil_taichi.shotfile import load_shot_file

@@ -14,7 +14,7 @@ import pytest
 
 from cbil_taichi.controllers.base import ZeroController
 from cbil_taichi.errors import UserError
-from cbil_taichi.metrics.segments import circling_fraction
+from cbil_taichi.behaviour.checks import circling_fraction
 from cbil_taichi.shot import ShotSettings, simulate_shot
 
 CHECK_FISH = 300

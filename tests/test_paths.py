@@ -74,7 +74,7 @@ path = "bend"
 
 @pytest.mark.slow
 def test_a_school_streams_along_a_bent_path_and_fails_the_check_when_it_ignores_it(tmp_path):
-    from cbil_taichi.metrics.segments import stream_statistics
+    from cbil_taichi.behaviour.checks import stream_statistics
     from cbil_taichi.shot import simulate_shot
     from cbil_taichi.shotfile import load_shot_file
 

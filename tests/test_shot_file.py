@@ -110,7 +110,7 @@ def test_the_example_shot_file_reads():
 
 
 def _body_points(cache):
-    from cbil_taichi.metrics.segments import body_points
+    from cbil_taichi.behaviour.checks import body_points
 
     return body_points(cache.positions, cache.orientations, cache.body_lengths)
 

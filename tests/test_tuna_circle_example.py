@@ -118,7 +118,7 @@ def test_tail_moves_more_than_head(shots):
 def test_fish_circle_in_the_commanded_direction_from_the_training_start(shots, name, direction):
     """From the training start zero actions leave about half the fish going each way (see
     test_circling_check.py); the shipped prior turns them in within about 3 s."""
-    from cbil_taichi.metrics.segments import circling_fraction
+    from cbil_taichi.behaviour.checks import circling_fraction
 
     path, _ = shots[name]
     p = fish_tracks(Usd.Stage.Open(str(path)))

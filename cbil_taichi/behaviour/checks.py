@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .collective import nearest_neighbour_distance, polarisation
+from ..metrics.collective import nearest_neighbour_distance, polarisation
 
 DIRECTION_SIGN = {"clockwise": -1, "counterclockwise": 1}
 """Sign of the angular momentum about the vertical (+Y) cage axis for each direction seen from above."""
