@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "compare": "compare",
     "info": "info",
     "blender-addon": "blender_addon",
+    "synth": "synth",
     "sweep": "cbil_taichi.sweep.command",
 }
 

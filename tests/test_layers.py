@@ -23,7 +23,7 @@ LAYERS = [
     {"learn"},
     {"shot"},
     {"shotfile"},
-    {"report"},
+    {"report", "synth"},
     {"commands"},
     {"sweep"},
     {"cli"},

@@ -39,7 +39,8 @@ def _cruise(species) -> float:
 
 @dataclasses.dataclass
 class AbnormalFish:
-    """``behaviour`` (one of BEHAVIOURS) for the fish ``indices``; the other fish are left to their controller."""
+    """``behaviour`` (one of BEHAVIOURS) for the fish ``indices`` (rows of the school: several environments
+    may hold abnormal fish, each isolated from its own group); the other fish are left to their controller."""
 
     behaviour: str
     indices: np.ndarray
@@ -69,17 +70,25 @@ class AbnormalFish:
         m[self.indices] = True
         return m
 
-    def _others_centre(self, positions: np.ndarray) -> np.ndarray:
+    def _others_centres(self, school, positions: np.ndarray) -> np.ndarray:
+        """[len(indices), 3]: the centre of the other fish of each chosen fish's own environment (of all its
+        fish when every one of them is chosen)."""
+        n = school.agents_per_env
         others = np.ones(len(positions), bool)
         others[self.indices] = False
-        return positions[others].mean(axis=0) if others.any() else positions.mean(axis=0)
+        pos = positions.reshape(-1, n, 3)
+        others = others.reshape(-1, n)
+        count = others.sum(axis=1)
+        centres = np.where(count[:, None] > 0, (pos * others[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None],
+                           pos.mean(axis=1))
+        return centres[self.indices // n]
 
     def _isolate(self, school) -> None:
         """Move the chosen fish ``distance_bl`` further from the group's centre, inside the cage."""
         positions = school.pos.to_numpy()
-        centre = self._others_centre(positions)
+        centres = self._others_centres(school, positions)
         lengths = school.body_length.to_numpy()
-        for i in self.indices:
+        for i, centre in zip(self.indices, centres):
             offset = positions[i] - centre
             offset[1] = 0.0
             norm = np.linalg.norm(offset)
@@ -104,9 +113,8 @@ class AbnormalFish:
         species = school.species
         if self.behaviour == "isolated":
             positions = school.pos.to_numpy()
-            centre = self._others_centre(positions)
             lengths = school.body_length.to_numpy()[idx]
-            offset = positions[idx] - centre
+            offset = positions[idx] - self._others_centres(school, positions)
             offset[:, 1] = 0.0
             dist = np.linalg.norm(offset, axis=1)
             keep = self.distance_bl * lengths

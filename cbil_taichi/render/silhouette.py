@@ -112,6 +112,16 @@ class SilhouetteRenderer:
         self._min_width_value = float(value)
         self._min_width[None] = float(value)
 
+    def set_body(self, body: BodyModel) -> None:
+        """Draw ``body`` from the next render on (another width or height profile, no recompilation); it must
+        have the same number of ellipsoids and the same tail fin, which are compiled into the kernels."""
+        same_fin = (float(body.fin_base_x), float(body.fin_length), float(body.fin_notch), float(body.fin_half_span)) \
+            == (self.fin_base_x, self.fin_length, self.fin_notch, self.fin_half_span)
+        if body.num_samples != self.num_samples or not same_fin:
+            raise ValueError("set_body needs a body of the same ellipsoid count and tail fin; make a new renderer")
+        self.body = body
+        self._table.from_numpy(body.table())
+
     def set_camera(self, camera) -> None:
         """Use ``camera`` (any model) from the next render on; no recompilation."""
         if camera.width != self.width or camera.height != self.height:
