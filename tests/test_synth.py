@@ -123,3 +123,76 @@ def test_parse_abnormal():
         parse_abnormal("erratic=0.1,erratic=0.2")
     with pytest.raises(UserError, match="unknown behaviour"):
         SynthSpec(out=Path("x"), images=1, abnormal={"surface": 0.1})
+
+
+@pytest.mark.parametrize("yaw", [0.0, -np.pi / 2, 0.6])
+def test_a_straight_fish_at_a_known_pose_gives_its_analytic_box(yaw):
+    from cbil_taichi.render.body import build_body_model
+    from cbil_taichi.render.cameras import TopDownCamera
+    from cbil_taichi.rigs.fish import HEAD_X, FishRigParams
+    from cbil_taichi.sim.orientation import forward_from_angles_np, quat_from_angles_np
+    from cbil_taichi.synth.render import FishRenderer, label_fish
+
+    rig = FishRigParams(width_ratio=0.16)
+    camera = TopDownCamera(center=(0.1, -0.05), extent_x=0.8, extent_z=0.6, width=200, height=150)  # 250 px/m
+    bl, pos = 0.12, np.array([0.137, -0.2, -0.0313])  # a 30 px fish off the pixel grid
+    renderer = FishRenderer(camera, 30.0, rig, batch=4)
+    q = quat_from_angles_np(np.array([yaw]), np.zeros(1))
+    crops = renderer.draw(pos[None], q, [bl], amplitudes=0.0)
+    (label,) = label_fish(crops, (camera.height, camera.width))
+    # the body seen from above: the ellipsoid chain from its rear end to the snout (the tail fin is edge-on),
+    # as wide as its widest ellipsoid; each ellipse's extent along image x and y in closed form
+    model = build_body_model(rig=rig)
+    fwd = forward_from_angles_np(np.array([yaw]), np.zeros(1))[0][[0, 2]]
+    side = np.array([-fwd[1], fwd[0]])
+    centres = pos[[0, 2]] + model.x[:, None] * bl * fwd
+    a, c = model.semi[:, 0] * bl, model.semi[:, 2] * bl
+    half = np.sqrt((a[:, None] * fwd) ** 2 + (c[:, None] * side) ** 2)  # [K, (x, z)]
+    lo, hi = (centres - half).min(axis=0), (centres + half).max(axis=0)
+    (u0, v0), _ = camera.project([lo[0], 0.0, lo[1]])
+    (u1, v1), _ = camera.project([hi[0], 0.0, hi[1]])
+    x, y, w, h = label.bbox
+    assert np.allclose([x, y, x + w, y + h], [u0, v0, u1, v1], atol=1.0), (label.bbox, (u0, v0, u1, v1))
+    assert model.x[0] + model.semi[0, 0] == pytest.approx(HEAD_X) and label.occlusion == 0.0
+
+
+def test_the_fish_above_hides_the_one_below():
+    from cbil_taichi.render.cameras import TopDownCamera
+    from cbil_taichi.rigs.fish import FishRigParams
+    from cbil_taichi.sim.orientation import quat_from_angles_np
+    from cbil_taichi.synth.render import FishRenderer, label_fish
+
+    camera = TopDownCamera(center=(0.0, 0.0), extent_x=0.4, extent_z=0.4, width=100, height=100)
+    renderer = FishRenderer(camera, 30.0, FishRigParams(), batch=4)
+    positions = np.array([[0.0, -0.10, 0.0], [0.0, -0.05, 0.0], [0.3, -0.2, 0.3]])  # the second is higher
+    q = quat_from_angles_np(np.array([0.0, np.pi / 2, 0.0]), np.zeros(3))  # crossing at right angles
+    labels = label_fish(renderer.draw(positions, q, [0.1, 0.1, 0.1], amplitudes=0.0), (100, 100))
+    assert [lab.index for lab in labels] == [0, 1]  # the third fish is outside the image
+    below, above = labels
+    assert above.occlusion == 0.0 and 0.05 < below.occlusion < 0.5
+    assert not (below.visible & above.visible).any()
+    assert below.visible.sum() == pytest.approx(below.body_area * (1 - below.occlusion), abs=1)
+
+
+def test_each_school_isolates_its_own_fish():
+    """Two schools side by side in one School: an isolated fish moves away from its own group's centre."""
+    from cbil_taichi.behaviour.abnormal import AbnormalFish
+    from cbil_taichi.config import CageConfig, SimConfig, load_species
+    from cbil_taichi.sim.school import School
+
+    n = 6
+    school = School(load_species("tuna"), CageConfig(), SimConfig(num_agents=n, num_envs=2, seed=1))
+    rng = np.random.default_rng(0)
+    positions = np.concatenate([np.column_stack([rng.uniform(-0.5, 0.5, n) + dx, np.full(n, -4.0),
+                                              rng.uniform(-0.5, 0.5, n)]) for dx in (-1.0, 1.0)])
+    school.set_state(positions, yaw=np.zeros(2 * n), pitch=np.zeros(2 * n), speeds=np.full(2 * n, 1.0))
+    rule = AbnormalFish("isolated", [0, n], distance_bl=1.5)
+    rule.bind(school)
+    rule.apply(school, np.zeros((2 * n, 3), np.float32), 0.0)
+    moved = school.pos.to_numpy()
+    for env, fish in ((0, 0), (1, n)):
+        others = positions[env * n + 1:(env + 1) * n]
+        centre = others.mean(axis=0)
+        before = np.linalg.norm((positions[fish] - centre)[[0, 2]])
+        after = np.linalg.norm((moved[fish] - centre)[[0, 2]])
+        assert after == pytest.approx(before + 1.5, abs=1e-3)  # 1.5 BL of a 1 m tuna, away from its own group

@@ -4,8 +4,8 @@ fresh sensor noise in each), so that a detector trained on them transfers to rea
 * defocus blur (Gaussian): real fish edges fade over 2 to 3 px (focus, the water, the lens), ours are sharp;
 * motion blur (a short line kernel at a random angle): fast fish and a long exposure smear;
 * brightness, contrast and gamma: cameras and lighting differ; the detector must not key on a grey level;
-* sensor noise (Gaussian, per frame) and flicker (a per-frame brightness jitter): test_B's background varies
-  by 3.5 grey levels from frame to frame;
+* sensor noise (Gaussian, per frame) and flicker (a per-frame brightness jitter): test_B's floor varies by
+  3.5 grey levels from frame to frame at its full size, 1 at half size (the default image);
 * JPEG compression at a random quality: real recordings are compressed (test_B's 8 x 8 blocks show).
 """
 
@@ -19,10 +19,10 @@ import numpy as np
 RANGES = {
     "blur_sigma": (0.3, 1.1),
     "motion_px": (0.0, 2.5),
-    "brightness": (-14.0, 14.0),
-    "contrast": (0.8, 1.2),
+    "brightness": (-10.0, 10.0),
+    "contrast": (0.85, 1.15),
     "gamma": (0.85, 1.15),
-    "noise_sigma": (0.8, 4.5),
+    "noise_sigma": (0.4, 2.5),
     "flicker": (0.0, 1.5),
     "jpeg_quality": (35, 95),
 }

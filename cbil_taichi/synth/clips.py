@@ -27,6 +27,7 @@ PREROLL_S = 1.0
 SETTLE_S = 2.0
 MIN_GAP_S = 1.0
 """Clips of one school start at least this far apart (and never overlap)."""
+_SCHOOLS: dict = {}
 
 
 @dataclasses.dataclass
@@ -78,12 +79,16 @@ class ClipSimulator:
         self.frame_interval_s = self.interval_steps * sim.dt
         span = (frames - 1) * self.frame_interval_s
         self.gap_steps = int(round(max(MIN_GAP_S, span + self.frame_interval_s) / sim.dt))
-        self.school = School(world.species, world.cage, sim,
-                             neighbour_radius=max(world.species.neighbour_radius, world.task.radius))
-        self.school.reset(seed)
-        self.controller = world.make_controller(seed)
-        self.layer = BehaviourLayer([Segment(0.0, self.controller)], [], start_time=-PREROLL_S)
-        self.layer.bind(self.school)
+        key = (repr(world.species), world.cage, world.fish, envs, world.controller, world.task, world.scene_name,
+               world.length_scale, seed)
+        if key not in _SCHOOLS:  # Taichi never frees a School's fields: one per world and process
+            school = School(world.species, world.cage, sim,
+                            neighbour_radius=max(world.species.neighbour_radius, world.task.radius))
+            school.reset(seed)
+            layer = BehaviourLayer([Segment(0.0, world.make_controller(seed))], [], start_time=-PREROLL_S)
+            layer.bind(school)
+            _SCHOOLS[key] = school, layer
+        self.school, self.layer = _SCHOOLS[key]  # every run resets both (run)
         self.swim = world.species.swim_params()
 
     @property
@@ -118,33 +123,38 @@ class ClipSimulator:
         max_freq = min(float(self.swim.max_frequency), 0.4 / dt)
         lengths = school.variation.body_lengths.astype(np.float64)
         phases = school.variation.phase_offsets.astype(np.float64)
-        speeds = school.speed.to_numpy().astype(np.float64)
+        clock = [0, 0]  # steps taken, steps at the last frame
 
-        def step():
-            nonlocal phases, speeds
-            school.step(self.layer.act(school))
-            speeds = school.speed.to_numpy().astype(np.float64)
-            f = np.clip(tail_beat_frequency(speeds, lengths, self.swim), self.swim.min_frequency, max_freq)
-            phases = (phases + 2.0 * np.pi * f * dt) % (2.0 * np.pi)
+        def steps(count: int) -> None:
+            for _ in range(count):
+                school.step(self.layer.act(school))
+            clock[0] += count
 
-        for _ in range(int(round((PREROLL_S + SETTLE_S) / dt))):
-            step()
-        frames = {k: [] for k in ("positions", "orientations", "speeds", "turn_rates", "phases")}
+        def grab(into: dict) -> None:
+            # the swim clock advances by the elapsed steps at the current speed (the tail wave's look only)
+            nonlocal phases
+            speeds = school.speed.to_numpy()
+            f = np.clip(tail_beat_frequency(speeds.astype(np.float64), lengths, self.swim), self.swim.min_frequency,
+                        max_freq)
+            phases = (phases + 2.0 * np.pi * f * dt * (clock[0] - clock[1])) % (2.0 * np.pi)
+            clock[1] = clock[0]
+            into["positions"].append(school.pos.to_numpy())
+            into["orientations"].append(school.quat.to_numpy())
+            into["speeds"].append(speeds)
+            into["turn_rates"].append(school.turn_rate.to_numpy())
+            into["phases"].append(phases.astype(np.float32))
+
+        steps(int(round((PREROLL_S + SETTLE_S) / dt)))
         per_clip = []
         for c in range(self.clips_per_school):
-            grabbed = {k: [] for k in frames}
+            grabbed = {k: [] for k in ("positions", "orientations", "speeds", "turn_rates", "phases")}
             for k in range(self.frames):
                 if k:
-                    for _ in range(self.interval_steps):
-                        step()
-                state = school.state_numpy()
-                for key in ("positions", "orientations", "speeds", "turn_rates"):
-                    grabbed[key].append(state[key])
-                grabbed["phases"].append(phases.astype(np.float32))
+                    steps(self.interval_steps)
+                grab(grabbed)
             per_clip.append({k: np.stack(v) for k, v in grabbed.items()})
             if c + 1 < self.clips_per_school:
-                for _ in range(self.gap_steps - (self.frames - 1) * self.interval_steps):
-                    step()
+                steps(self.gap_steps - (self.frames - 1) * self.interval_steps)
         colours = school.variation.colors
         out = []
         for env in range(e):

@@ -14,6 +14,8 @@ from ..errors import UserError
 from .spec import CATEGORIES, SynthSpec
 
 SPLITS = ("train", "val")
+TOP_VIEW_SNOUT_POWER = 0.45
+"""The head's rounding seen from above (rigs/fish.py snout_power; the rig's default 0.7 is a tuna's)."""
 PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
 
 
@@ -57,16 +59,24 @@ class ClipWriter:
         self.spec, self.world, self.folder = spec, world, folder
         self.base_rig = dict(world.species.rig)
         self.rig_type = FishRigParams
-        longest = world.body_length_px * (1.0 + 3.0 * world.species.body_length_jitter)
+        longest = world.body_length_px * (1.0 + 3.0 * world.species.body_length_jitter) * RANGES["drawn_length"][1]
         self.renderer = FishRenderer(world.camera, longest, self._rig(1.0), batch=min(spec.frames * world.fish, 256))
-        self.max_width_scale = RANGES["width_scale"][1]
         self.outline = world.tank_outline()
         self.body_lengths: list[np.ndarray] = []
         """Every written clip's fish body lengths (metres), for the dataset's median in pixels."""
 
     def _rig(self, width_scale: float):
-        width = self.rig_type(**self.base_rig).width_ratio * width_scale
-        return self.rig_type(**{**self.base_rig, "width_ratio": min(width, 1.0)})
+        """The species' body seen from above, ``width_scale`` times as wide, its loft reaching back to the tail
+        tip: the caudal fin is edge-on from above and the renderer draws it as nothing, where test_B's fish
+        show a dark body a whole body length long; and a blunter snout (the eyes bulge sideways; docs/synth.md)."""
+        from ..rigs.fish import TAIL_X
+
+        rig = self.rig_type(**self.base_rig)
+        tail = TAIL_X + 0.03
+        fin = tail + 0.01 - TAIL_X
+        return self.rig_type(**{**self.base_rig, "width_ratio": min(rig.width_ratio * width_scale, 1.0),
+                                "tail_joint_x": tail, "caudal_fork_depth": 0.5 * fin,
+                                "snout_power": min(rig.snout_power, TOP_VIEW_SNOUT_POWER)})
 
     def write(self, split: str, index: int, clip) -> tuple[dict, list[dict], np.ndarray]:
         """Write clip ``index``'s K frames and YOLO labels; returns its COCO image, its annotations (ids to be set
@@ -83,7 +93,7 @@ class ClipWriter:
         k, n = clip.positions.shape[:2]
         self.body_lengths.append(clip.body_lengths)
         crops = self.renderer.draw(clip.positions.reshape(k * n, 3), clip.orientations.reshape(k * n, 4),
-                                   np.tile(clip.body_lengths, k), clip.phases.reshape(k * n),
+                                   np.tile(clip.body_lengths * look.drawn_length, k), clip.phases.reshape(k * n),
                                    clip.speeds.reshape(k * n), clip.turn_rates.reshape(k * n))
         shape = (world.height, world.width)
         floor = looks.background(look, self.outline, shape, rng, spec.color)
@@ -127,8 +137,8 @@ def make_dataset(spec: SynthSpec, log=print) -> Path:
     from .look import RANGES as LOOK_RANGES
     from .world import build_world
 
-    world = build_world(spec)
     check_out(spec)
+    world = build_world(spec)
     out = Path(spec.out)
     init_taichi()
     made = [p for p in [out.absolute().parent, *out.absolute().parent.parents] if not p.exists()]

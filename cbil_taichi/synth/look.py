@@ -22,10 +22,10 @@ ALONG_DARKNESS = np.array([0.4, 0.45, 0.6, 0.72, 0.8, 0.88, 0.96, 1.0, 1.0])
 """... and the darkness there over the fish's darkest (test_B's fish, tail to head, docs/synth.md)."""
 
 RANGES = {
-    "floor": (160.0, 195.0),
+    "floor": (165.0, 195.0),
     "gradient": (0.0, 14.0),
     "vignette": (0.0, 0.12),
-    "texture": (0.0, 4.0),
+    "texture": (0.0, 3.0),
     "grain": (0.0, 1.5),
     "outside_offset": (-12.0, 22.0),
     "wall": (-6.0, 28.0),
@@ -33,7 +33,8 @@ RANGES = {
     "specks": (0, 40),
     "fish_darkness": (0.40, 0.58),
     "fish_darkness_spread": (0.0, 0.05),
-    "width_scale": (1.0, 1.4),
+    "width_scale": (0.85, 1.2),
+    "drawn_length": (1.1, 1.3),
 }
 """Each look parameter is drawn uniformly from its range, per clip (grey levels of 255; width_ratio: body width
 over body length, test_B.s fish are 8 to 9 px wide at 58 px)."""
@@ -54,18 +55,20 @@ class Look:
     fish_darkness: float
     fish_darkness_spread: float
     width_scale: float
+    drawn_length: float
     tint: tuple = (1.0, 1.0, 1.0)
 
 
 def draw_look(rng: np.random.Generator, color: bool = False) -> Look:
     """A random look (RANGES); ``color`` adds a slight tint of the floor."""
     u = {k: float(rng.uniform(*v)) for k, v in RANGES.items()}
-    tint = tuple(float(t) for t in (1.0 + rng.normal(0.0, 0.03, 3))) if color else (1.0, 1.0, 1.0)
+    tint = tuple(float(t) for t in (1.0 + rng.normal(0.0, 0.015, 3))) if color else (1.0, 1.0, 1.0)
     return Look(floor=u["floor"], gradient=u["gradient"], gradient_angle=float(rng.uniform(0, 2 * np.pi)),
                 vignette=u["vignette"], texture=u["texture"], grain=u["grain"], outside_offset=u["outside_offset"],
                 walls=tuple(float(rng.uniform(*RANGES["wall"])) for _ in range(4)), wall_width=u["wall_width"],
                 specks=int(u["specks"]), fish_darkness=u["fish_darkness"],
-                fish_darkness_spread=u["fish_darkness_spread"], width_scale=u["width_scale"], tint=tint)
+                fish_darkness_spread=u["fish_darkness_spread"], width_scale=u["width_scale"],
+                drawn_length=u["drawn_length"], tint=tint)
 
 
 def _tank_mask(outline: dict, shape) -> np.ndarray:

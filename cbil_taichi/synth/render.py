@@ -26,6 +26,7 @@ MASK_COVERAGE = 0.5
 """An image pixel belongs to a fish's mask when the fish covers at least this much of it."""
 CROP_BODY_LENGTHS = 1.3
 """A crop spans this many body lengths (the body, bent into a turn and waving, stays inside)."""
+_RENDERERS: dict = {}
 
 
 @dataclasses.dataclass
@@ -63,8 +64,15 @@ class FishRenderer:
         extent = self.crop / self.ppm
         self.crop_camera = TopDownCamera(center=(0.0, 0.0), extent_x=extent, extent_z=extent,
                                          width=self.crop * self.ss, height=self.crop * self.ss, eye_y=camera.eye_y)
-        self.renderer = SilhouetteRenderer(batch, 1, self.crop_camera, width=self.crop * self.ss,
-                                           height=self.crop * self.ss, rig=rig, min_width_px=1.0)
+        body = build_body_model(rig=rig)
+        key = (self.crop * self.ss, int(batch), body.num_samples, body.fin_base_x, body.fin_length, body.fin_notch,
+               body.fin_half_span)
+        if key not in _RENDERERS:  # Taichi never frees a renderer's fields: one per shape and process
+            _RENDERERS[key] = SilhouetteRenderer(batch, 1, self.crop_camera, width=self.crop * self.ss,
+                                                 height=self.crop * self.ss, rig=rig, min_width_px=1.0)
+        self.renderer = _RENDERERS[key]
+        self.renderer.set_camera(self.crop_camera)
+        self.renderer.set_body(body)
 
     def set_rig(self, rig) -> None:
         """Draw another body profile (width, height) from the next call on."""

@@ -142,13 +142,13 @@ def build_world(spec: SynthSpec) -> SynthWorld:
                                height=height, eye_y=1.0)
         world = SynthWorld(species=species, cage=cage, task=task, controller=controller or "learned", fish=fish,
                            camera=camera)
+    if world.body_length_px < MIN_FISH_PX:
+        raise UserError(f"--size {world.width} {world.height}: a fish would be {world.body_length_px:.1f} px long, "
+                        f"under {MIN_FISH_PX:g}; pass a larger --size")
     if controller is None and not _has_prior(world):
         world = dataclasses.replace(world, controller="boids")
     elif world.controller == "learned":
         world.make_controller(spec.seed)  # the prior loads and fits the species, or a one-line error now
-    if world.body_length_px < MIN_FISH_PX:
-        raise UserError(f"--size {world.width} {world.height}: a fish would be {world.body_length_px:.1f} px long, "
-                        f"under {MIN_FISH_PX:g}; pass a larger --size")
     return world
 
 
