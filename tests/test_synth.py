@@ -196,3 +196,24 @@ def test_each_school_isolates_its_own_fish():
         before = np.linalg.norm((positions[fish] - centre)[[0, 2]])
         after = np.linalg.norm((moved[fish] - centre)[[0, 2]])
         assert after == pytest.approx(before + 1.5, abs=1e-3)  # 1.5 BL of a 1 m tuna, away from its own group
+
+
+def test_atomic_folder_replaces_only_when_told_and_leaves_nothing_on_failure(tmp_path):
+    from cbil_taichi.atomic import atomic_folder
+
+    target = tmp_path / "ds"
+    with atomic_folder(target) as folder:
+        (folder / "a.txt").write_text("one")
+    assert (target / "a.txt").read_text() == "one"
+    with pytest.raises(RuntimeError):
+        with atomic_folder(target, overwrite=True) as folder:
+            (folder / "b.txt").write_text("half")
+            raise RuntimeError("stopped")
+    with pytest.raises(FileExistsError):
+        with atomic_folder(target) as folder:
+            (folder / "c.txt").write_text("two")
+    assert sorted(p.name for p in target.iterdir()) == ["a.txt"]
+    with atomic_folder(target, overwrite=True) as folder:
+        (folder / "d.txt").write_text("three")
+    assert sorted(p.name for p in target.iterdir()) == ["d.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no temporary folder left beside it

@@ -16,7 +16,7 @@ from .spec import CATEGORIES, SynthSpec
 SPLITS = ("train", "val")
 TOP_VIEW_SNOUT_POWER = 0.45
 """The head's rounding seen from above (rigs/fish.py snout_power; the rig's default 0.7 is a tuna's)."""
-PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
+PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 
 
 def check_out(spec: SynthSpec) -> None:
@@ -119,7 +119,7 @@ class ClipWriter:
                 "image_id": index + 1, "category_id": int(clip.categories[i]), "bbox": label.bbox,
                 "area": int(label.visible.sum()), "iscrowd": 0, "segmentation": encode_mask(label.visible),
                 "occlusion": round(label.occlusion, 4), "track_id": int(i), "body_area": label.body_area,
-                "nearest_fish_bl": round(float(nnd[i]), 3),
+                "nearest_fish_bl": round(float(nnd[i]), 3) if np.isfinite(nnd[i]) else None,
                 "speed_bl_s": round(float(clip.speeds[-1, i] / clip.body_lengths[i]), 3)})
         (self.folder / "labels" / split / f"{name}.txt").write_text(yolo_lines(annotations, world.width, world.height))
         return image, annotations, frame

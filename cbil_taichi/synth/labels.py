@@ -38,7 +38,7 @@ def coco_document(info: dict, images: list[dict], annotations: list[dict]) -> di
 def write_json(path: Path, document: dict) -> Path:
     """``document`` as JSON, written atomically (same input, same bytes)."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(document, indent=1, sort_keys=False) + "\n")
+        tmp.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
     return Path(path)
 
 

@@ -31,11 +31,16 @@ RANGES = {
     "wall": (-6.0, 28.0),
     "wall_width": (1.0, 3.0),
     "specks": (0, 40),
+    "fixture": (10.0, 40.0),
     "fish_darkness": (0.40, 0.58),
     "fish_darkness_spread": (0.0, 0.05),
     "width_scale": (0.85, 1.2),
     "drawn_length": (1.1, 1.3),
 }
+FIXTURE_SHARE = 0.5
+CORNER_MARK_SHARE = 0.5
+"""Shares of the clips with a fixture (a bright rectangle outline of 15 to 40 % of the image height, anywhere)
+and with bright marks at the tank's corners (test_B has both; a detector must not take them for fish)."""
 """Each look parameter is drawn uniformly from its range, per clip (grey levels of 255; width_ratio: body width
 over body length, test_B.s fish are 8 to 9 px wide at 58 px)."""
 
@@ -52,6 +57,9 @@ class Look:
     walls: tuple
     wall_width: float
     specks: int
+    fixture: float
+    """Brightness of a fixture's outline (a clear box, as test_B's beside the tank); 0: none."""
+    corner_marks: bool
     fish_darkness: float
     fish_darkness_spread: float
     width_scale: float
@@ -66,7 +74,8 @@ def draw_look(rng: np.random.Generator, color: bool = False) -> Look:
     return Look(floor=u["floor"], gradient=u["gradient"], gradient_angle=float(rng.uniform(0, 2 * np.pi)),
                 vignette=u["vignette"], texture=u["texture"], grain=u["grain"], outside_offset=u["outside_offset"],
                 walls=tuple(float(rng.uniform(*RANGES["wall"])) for _ in range(4)), wall_width=u["wall_width"],
-                specks=int(u["specks"]), fish_darkness=u["fish_darkness"],
+                specks=int(u["specks"]), fixture=u["fixture"] if rng.random() < FIXTURE_SHARE else 0.0,
+                corner_marks=bool(rng.random() < CORNER_MARK_SHARE), fish_darkness=u["fish_darkness"],
                 fish_darkness_spread=u["fish_darkness_spread"], width_scale=u["width_scale"],
                 drawn_length=u["drawn_length"], tint=tint)
 
@@ -115,6 +124,17 @@ def background(look: Look, outline: dict, shape, rng: np.random.Generator, color
     for _ in range(look.specks):
         centre = (int(rng.integers(0, w)), int(rng.integers(0, h)))
         cv2.circle(image, centre, int(rng.integers(0, 2)), float(image[centre[1], centre[0]] - rng.uniform(6, 30)), -1)
+    if look.fixture:
+        side = rng.uniform(0.15, 0.4, 2) * h
+        u, v = rng.uniform(0, w - side[0]), rng.uniform(0, h - side[1])
+        corners = (int(round(u)), int(round(v))), (int(round(u + side[0])), int(round(v + side[1])))
+        image[corners[0][1]:corners[1][1], corners[0][0]:corners[1][0]] += float(rng.uniform(-6, 10))
+        cv2.rectangle(image, corners[0], corners[1], float(look.floor + look.fixture), int(rng.integers(1, 3)))
+    if look.corner_marks and outline["shape"] == "box":
+        u0, v0, u1, v1 = outline["box"]
+        for cu, cv in ((u0, v0), (u1, v0), (u0, v1), (u1, v1)):
+            cv2.circle(image, (int(round(cu)), int(round(cv))), int(rng.integers(2, 5)),
+                       float(look.floor + rng.uniform(10, 35)), -1)
     if color:
         image = image[..., None] * np.asarray(look.tint, np.float32)
     _walls(image, outline, look)
