@@ -6,9 +6,10 @@ The same measurements on both, at the dataset's image size (the video's frames r
 averaging): the tank floor's grey level (median inside the tank box), its spread over the tank (5th to 95th
 percentile), the frame-to-frame noise of the floor (std of a frame difference over sqrt 2, away from fish),
 and per fish blob (pixels at least 25 grey levels darker than a 31-px median filter of the frame: the fish
-removed), its length and width (cv2.minAreaRect) in body lengths, its area in BL^2 and its darkness (the 10th
+removed), its length and width (cv2.minAreaRect) in body lengths, its area in BL^2 and its darkness (the 90th
 percentile of (floor - pixel) / floor). The synthetic blobs are the same threshold on the same filter, so that
-blur, noise and compression count alike; only blobs of 0.3 to 3 body-length areas are kept (single fish).
+blur, noise and compression count alike; only blobs of 0.01 to 0.2 BL^2 are kept (single fish). Then, per class
+of the dataset, the nearest other fish, the speed and the share of occluded fish.
 """
 
 from __future__ import annotations
@@ -117,6 +118,17 @@ def main(argv=None) -> int:
         print(f"| {what} | " + " / ".join(fmt.format(v) for v in real[key]) + " | "
               + " / ".join(fmt.format(v) for v in syn[key]) + " |")
     print(f"| single-fish blobs | {real['blobs']} | {syn['blobs']} |")
+    print("\nThe classes in the training split's annotations (nearest_fish_bl, speed_bl_s, occlusion):")
+    print("| class | fish | nearest other fish, median BL | farther than 4 BL | speed, median BL/s | occluded |")
+    print("|---|---|---|---|---|---|")
+    for category in coco["categories"]:
+        anns = [a for a in coco["annotations"] if a["category_id"] == category["id"]]
+        if not anns:
+            continue
+        nnd = np.array([a["nearest_fish_bl"] for a in anns if a["nearest_fish_bl"] is not None])
+        print(f"| {category['name']} | {len(anns)} | {np.median(nnd):.2f} | {100 * np.mean(nnd > 4):.0f} % | "
+              f"{np.median([a['speed_bl_s'] for a in anns]):.2f} | "
+              f"{100 * np.mean([a['occlusion'] > 0 for a in anns]):.0f} % |")
     return 0
 
 

@@ -217,3 +217,24 @@ def test_atomic_folder_replaces_only_when_told_and_leaves_nothing_on_failure(tmp
         (folder / "d.txt").write_text("three")
     assert sorted(p.name for p in target.iterdir()) == ["d.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no temporary folder left beside it
+
+
+def test_set_rig_redraws_the_body_without_a_new_renderer():
+    from cbil_taichi.render.body import build_body_model
+    from cbil_taichi.render.cameras import TopDownCamera
+    from cbil_taichi.rigs.fish import FishRigParams
+    from cbil_taichi.synth.render import FishRenderer, label_fish
+
+    camera = TopDownCamera(center=(0.0, 0.0), extent_x=0.4, extent_z=0.4, width=100, height=100)
+    renderer = FishRenderer(camera, 30.0, FishRigParams(width_ratio=0.12), batch=4)
+    kernel_owner = renderer.renderer
+    heights = []
+    for width in (0.12, 0.24):
+        rig = FishRigParams(width_ratio=width)
+        renderer.set_rig(rig)
+        (label,) = label_fish(renderer.draw([[0.0, -0.1, 0.002]], [[1.0, 0.0, 0.0, 0.0]], [0.1], amplitudes=0.0),
+                              (100, 100))
+        half = build_body_model(rig=rig).semi[:, 2].max() * 0.1 * 250  # px at 250 px/m, about row 50.5
+        assert np.allclose([label.bbox[1], label.bbox[1] + label.bbox[3]], [50.5 - half, 50.5 + half], atol=1.0)
+        heights.append(label.bbox[3])
+    assert heights[1] > 1.6 * heights[0] and renderer.renderer is kernel_owner

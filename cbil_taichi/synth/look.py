@@ -34,7 +34,7 @@ RANGES = {
     "fixture": (10.0, 40.0),
     "fish_darkness": (0.40, 0.58),
     "fish_darkness_spread": (0.0, 0.05),
-    "width_scale": (0.85, 1.2),
+    "width_scale": (0.75, 1.1),
     "drawn_length": (1.1, 1.3),
 }
 FIXTURE_SHARE = 0.5
