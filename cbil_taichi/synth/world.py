@@ -144,7 +144,7 @@ def build_world(spec: SynthSpec) -> SynthWorld:
                            camera=camera)
     if world.body_length_px < MIN_FISH_PX:
         raise UserError(f"--size {world.width} {world.height}: a fish would be {world.body_length_px:.1f} px long, "
-                        f"under {MIN_FISH_PX:g}; pass a larger --size")
+                        f"under {MIN_FISH_PX:g}; pass a larger --size, or a --scene that frames its tank closer")
     if controller is None and not _has_prior(world):
         world = dataclasses.replace(world, controller="boids")
     elif world.controller == "learned":
