@@ -62,6 +62,8 @@ class PredatorSpec:
     flight_distance: float = 3.0
     alert_distance: float | None = None
     loop: bool = False
+    source: Path | None = None
+    """The USD set whose animated Xform gave the keys (the export references it), or None."""
 
     def path(self):
         from .behaviour.keyframes import Keyframes
@@ -72,7 +74,8 @@ class PredatorSpec:
 
 @dataclasses.dataclass(frozen=True)
 class ObstacleSpec:
-    """A closed mesh inside the cage (OBJ, STL, PLY, GLB), scaled, turned about +Y and placed (sim/obstacles.py)."""
+    """A closed mesh inside the cage (OBJ, STL, PLY, GLB), scaled, turned about +Y and placed (sim/obstacles.py);
+    with ``keys``, moved rigidly over time instead of placed once."""
 
     path: Path
     position: tuple = (0.0, 0.0, 0.0)
@@ -80,14 +83,62 @@ class ObstacleSpec:
     scale: float = 1.0
     yaw_deg: float = 0.0
     """Turn about the vertical axis, degrees (counterclockwise seen from above)."""
+    keys: tuple = ()
+    """(t s, x, y, z m, yaw degrees) rows, times increasing: the mesh's origin and turn over time, linear
+    between the rows (``position`` and ``yaw_deg`` then unused); empty: the mesh stays put."""
+    loop: bool = False
+    """Repeat the keyed span."""
 
     def transform(self) -> np.ndarray:
         """The 4x4 mesh-to-world matrix: scale, then turn, then move."""
-        a = np.radians(self.yaw_deg)
+        from .sim.motion import yaw_matrix
+
         m = np.eye(4)
-        m[:3, :3] = self.scale * np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        m[:3, :3] = self.scale * yaw_matrix(self.yaw_deg)
         m[:3, 3] = self.position
         return m
+
+    def parts(self) -> list:
+        """[(closed trimesh, RigidMotion or None)]: the mesh in the world, or (keyed) scaled in its own frame
+        with its motion."""
+        from .sim.motion import RigidMotion
+        from .sim.obstacles import load_obstacle_mesh
+
+        if not self.keys:
+            return [(load_obstacle_mesh(self.path, self.transform()), None)]
+        return [(load_obstacle_mesh(self.path, np.diag([self.scale, self.scale, self.scale, 1.0])),
+                 RigidMotion.from_yaw_keys(self.keys, loop=self.loop))]
+
+
+@dataclasses.dataclass(frozen=True)
+class SetObstacleSpec:
+    """Obstacles from a USD set (usd_set.py): every visible Mesh of ``path`` (or of ``prims`` in it), or the
+    one prim ``prim``; placed, and animated where the set animates them, by the set."""
+
+    path: Path
+    prim: str | None = None
+    prims: tuple = ()
+    field: str = "[obstacles] usd"
+    """The shot file's field it came from, for errors."""
+
+    def parts(self) -> list:
+        from .usd_set import read_set_meshes
+
+        spec = str(self.path) if self.prim is None else f"{self.path}:{self.prim}"
+        return [(m.mesh, m.motion) for m in read_set_meshes(spec, None, self.field, prims=list(self.prims) or None)]
+
+
+@dataclasses.dataclass(frozen=True)
+class FloorSpec:
+    """A floor plane (a seabed) through (0, ``height``, 0), the water on the side ``normal`` points to."""
+
+    height: float
+    normal: tuple = (0.0, 1.0, 0.0)
+
+    def plane(self):
+        from .sim.obstacles import FloorPlane
+
+        return FloorPlane((0.0, float(self.height), 0.0), tuple(self.normal))
 
 
 MAX_OBSTACLE_SHARE = 0.9
@@ -158,6 +209,8 @@ class ShotSettings:
     obstacles: tuple = ()
     """ObstacleSpecs: meshes inside the cage that every fish's head, middle and tail keep out of, and that the
     rules, the priors' observation and the clamp see as walls (one clearance)."""
+    sets: tuple = ()
+    """USD sets (paths) the shot was made with: a USD export references them under /World/set, lined up."""
 
 
 def shipped_prior(task: str, species: str | None = None, scene: str | None = None) -> Path:
@@ -322,7 +375,7 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     elif instanced:
         from .exporters.usd_instanced import write_school_instanced_usd
 
-        written = write_school_instanced_usd(out, cache, rig, swim=species.swim_params())
+        written = write_school_instanced_usd(out, cache, rig, swim=species.swim_params(), sets=_sets(settings))
     elif ext == ".glb":
         from .exporters.gltf import write_school_glb
 
@@ -330,7 +383,7 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     else:
         from .exporters.usd import write_school_usd
 
-        written = write_school_usd(out, cache, rig, animate_rig(rig, cache, species))
+        written = write_school_usd(out, cache, rig, animate_rig(rig, cache, species), sets=_sets(settings))
     bar.update(1)
     if settings.preview is not None:
         from .exporters.preview import write_preview
@@ -357,6 +410,13 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         log(f"wrote {Path(path).resolve()}")
     log(f"exported in {t2 - t1:.1f} s")
     return [Path(p) for p in written]
+
+
+def _sets(settings: ShotSettings) -> list:
+    """The SetInfo of each USD set the shot was made with (the export references them)."""
+    from .usd_set import set_info
+
+    return [set_info(path) for path in settings.sets]
 
 
 def uses_instancing(settings: ShotSettings) -> bool:
@@ -526,10 +586,11 @@ def _check(settings: ShotSettings, need_prior: bool = True):
         scene_name = None if settings.scene is None else _scene(settings).name
         prior = load_prior(settings.prior or shipped_prior(settings.task, species.name, scene_name))
         prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
-    from .sim.obstacles import load_obstacle_mesh
-
     for obstacle in settings.obstacles:  # a missing, unreadable or open mesh fails before anything runs
-        load_obstacle_mesh(obstacle.path, obstacle.transform())
+        if isinstance(obstacle, FloorSpec):
+            obstacle.plane()
+        else:
+            obstacle.parts()
     for seg in settings.schedule[1:]:  # the first is the shot's own task and controller, checked above
         if seg.controller == "learned":
             _segment_prior(seg, species, settings)
@@ -557,8 +618,8 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
         # a circling shot starts already swimming round (a user wants circling from the first frame)
         circling = task.name == "circling" and settings.controller != "boids"
         school.reset(settings.seed, heading=settings.direction if circling else "random")
-    if grid is not None:
-        _out_of_obstacles(school, grid)
+    if field is not None:
+        _out_of_obstacles(school, field)
     builtin = controller is None
     if builtin:
         controller = build_controller(settings, task, prior)
@@ -583,30 +644,40 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
 
 
 def obstacle_grid(settings: ShotSettings, cage: CageConfig, species: SpeciesConfig):
-    """The shot's obstacles as (SignedDistanceGrid, ObstacleField), or (None, None) without any; a set that fills
-    the cage is refused."""
+    """The shot's obstacles as (sim.obstacles.ObstacleSet, ObstacleField), or (None, None) without any: the static
+    meshes in one grid, each moving one in a grid of its own, floor planes; a set that fills the cage (at the
+    first frame) is refused. The field's clock starts at -preroll."""
     if not settings.obstacles:
         return None, None
-    from .sim.obstacles import ObstacleField, SignedDistanceGrid
+    from .sim.obstacles import MovingObstacle, ObstacleField, ObstacleSet, SignedDistanceGrid
 
-    grid = SignedDistanceGrid.from_files([o.path for o in settings.obstacles],
-                                         [o.transform() for o in settings.obstacles])
+    static, moving, planes = [], [], []
+    for spec in settings.obstacles:
+        if isinstance(spec, FloorSpec):
+            planes.append(spec.plane())
+            continue
+        for mesh, motion in spec.parts():
+            if motion is None:
+                static.append(mesh)
+            else:
+                moving.append(MovingObstacle(SignedDistanceGrid.from_meshes(mesh), motion))
+    obstacles = ObstacleSet(SignedDistanceGrid.from_meshes(static) if static else None, moving, planes)
     rng = np.random.default_rng(0)
     (hx, _, hz), (bottom, top) = cage.half_extents, cage.bounds_y(species.kind)
     probe = np.column_stack([rng.uniform(-hx, hx, 4096), rng.uniform(bottom, top, 4096), rng.uniform(-hz, hz, 4096)])
     probe = probe[cage.side_clearance(probe) > 0]
-    if len(probe) and np.mean(grid.contains(probe)) > MAX_OBSTACLE_SHARE:
-        raise UserError(f"the obstacles fill {100 * np.mean(grid.contains(probe)):.0f} % of the cage: no water is "
-                        "left for the school; scale them down or widen the volume")
-    return grid, ObstacleField(grid)
+    if len(probe) and np.mean(obstacles.contains(probe)) > MAX_OBSTACLE_SHARE:
+        raise UserError(f"the obstacles fill {100 * np.mean(obstacles.contains(probe)):.0f} % of the cage: no water "
+                        "is left for the school; scale them down or widen the volume")
+    return obstacles, ObstacleField(obstacles, start_time=-float(settings.preroll))
 
 
-def _out_of_obstacles(school, grid) -> None:
-    """Fish the layout put inside (or against) an obstacle moved out along its normal."""
+def _out_of_obstacles(school, field) -> None:
+    """Fish the layout put inside (or against) an obstacle moved out along its normal (at the field's time)."""
     positions = school.pos.to_numpy()
     lengths = school.body_length.to_numpy()
     for _ in range(3):
-        dist, grad = grid.sample(positions)
+        dist, grad = field.sample(positions)
         need = np.maximum(lengths - dist, 0.0)  # a body length of water around each centre
         if not need.any():
             break

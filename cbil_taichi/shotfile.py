@@ -5,7 +5,11 @@
     [[schedule]]    start (s), behaviour (a task), controller (learned | rules | boids), blend (s), seed,
                     direction, speed (m/s, circling), prior (.npz); the first starts at 0 s
     [[predator]]    keys = [[t, x, y, z], ...] (s, m), radius, flight_distance, alert_distance (m), loop
-    [[obstacle]]    mesh (.obj, .stl, .ply, .glb; closed), position = [x, y, z] (m), scale, yaw_deg
+    [[obstacle]]    mesh (.obj, .stl, .ply, .glb; closed), position = [x, y, z] (m), scale, yaw_deg,
+                    keys = [[t, x, y, z, yaw_deg], ...] and loop (a moving mesh); or usd = "set.usda:/World/rock";
+                    or floor = y (m) and normal (a floor plane)
+    [obstacles]     usd = "set.usda" (every Mesh of an artist's set), prims = ["/World/rocks", ...]
+    [[predator]]    ... or usd = "set.usda:/World/shark" (an animated Xform: its keys)
 
 Read and checked here into ShotSettings (shot.py runs it); every error names the file, the table and the
 field, and nothing is written. Relative paths are relative to the shot file.
@@ -21,15 +25,17 @@ import numpy as np
 from .config import TASKS, CageConfig, read_toml
 from .controllers.registry import SHOT_CONTROLLERS
 from .errors import UserError
-from .shot import STARTS, ObstacleSpec, PredatorSpec, ScheduleSegment, ShotSettings
+from .shot import (STARTS, FloorSpec, ObstacleSpec, PredatorSpec, ScheduleSegment, SetObstacleSpec,
+                   ShotSettings)
 
 SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
                "preroll": (int, float), "start": str, "decision_period": int}
 VOLUME_FIELDS = tuple(f.name for f in dataclasses.fields(CageConfig))
 SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior")
-PREDATOR_FIELDS = ("keys", "radius", "flight_distance", "alert_distance", "loop")
-OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg")
-SECTIONS = ("shot", "volume", "schedule", "predator", "obstacle")
+PREDATOR_FIELDS = ("keys", "usd", "radius", "flight_distance", "alert_distance", "loop")
+OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg", "keys", "loop", "usd", "floor", "normal")
+SET_OBSTACLE_FIELDS = ("usd", "prims")
+SECTIONS = ("shot", "volume", "schedule", "predator", "obstacle", "obstacles")
 
 
 def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
@@ -51,12 +57,14 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
     volume = _table(data, "volume", where)
     _known(volume, VOLUME_FIELDS, f"{where} [volume]")
     segments = _schedule(data.get("schedule"), where, path.parent)
-    predators = _predators(data.get("predator", []), where)
-    obstacles = _obstacles(data.get("obstacle", []), where, path.parent)
+    predators = _predators(data.get("predator", []), where, path.parent)
+    obstacles = _set_obstacles(_table(data, "obstacles", where), where, path.parent) \
+        + _obstacles(data.get("obstacle", []), where, path.parent)
     first = segments[0]
     settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
                     direction=first.direction, target_speed=first.target_speed, prior=first.prior,
-                    schedule=tuple(segments), predators=tuple(predators), obstacles=tuple(obstacles))
+                    schedule=tuple(segments), predators=tuple(predators), obstacles=tuple(obstacles),
+                    sets=_sets_used(predators, obstacles))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
         if key in shot:
             settings[key] = shot[key]
@@ -153,18 +161,18 @@ def _tables(items, where: str, name: str, fields):
         yield label, item
 
 
-def _predators(items, where: str) -> list[PredatorSpec]:
+def _predators(items, where: str, base: Path) -> list[PredatorSpec]:
     out = []
     for label, item in _tables(items, where, "predator", PREDATOR_FIELDS):
-        keys = item.get("keys")
-        try:
-            arr = np.asarray(keys, np.float64)
-        except (TypeError, ValueError):
-            arr = np.zeros((0,))
-        if arr.ndim != 2 or arr.shape[1] != 4 or len(arr) == 0 or not np.isfinite(arr).all():
-            raise UserError(f"{label} keys: give rows [time s, x, y, z m], e.g. keys = [[0, -10, -4, 0], [20, 10, -4, 0]]")
-        if np.any(np.diff(arr[:, 0]) <= 0):
-            raise UserError(f"{label} keys: the times must increase")
+        if "usd" in item:
+            arr = _predator_keys_from_set(item, label, base)
+        else:
+            arr = _rows(item.get("keys"), 4)
+            if arr is None:
+                raise UserError(f"{label} keys: give rows [time s, x, y, z m], e.g. keys = [[0, -10, -4, 0], "
+                                "[20, 10, -4, 0]], or usd = \"set.usda:/World/shark\"")
+            if np.any(np.diff(arr[:, 0]) <= 0):
+                raise UserError(f"{label} keys: the times must increase")
         loop = item.get("loop", False)
         if not isinstance(loop, bool):
             raise UserError(f"{label} loop = {loop!r}: give true or false")
@@ -173,25 +181,171 @@ def _predators(items, where: str) -> list[PredatorSpec]:
         if alert is not None and alert <= flight:
             raise UserError(f"{label} alert_distance = {alert:g} must exceed flight_distance = {flight:g}")
         out.append(PredatorSpec(keys=tuple(map(tuple, arr)), radius=_number(item, "radius", 0.5, label),
-                                flight_distance=flight, alert_distance=alert, loop=loop))
+                                flight_distance=flight, alert_distance=alert, loop=loop,
+                                **({"source": _set_file(item["usd"], label, base)} if "usd" in item else {})))
     return out
 
 
-def _obstacles(items, where: str, base: Path) -> list[ObstacleSpec]:
+def _rows(value, width: int):
+    """``value`` as a finite float array [K, width], K >= 1, or None."""
+    try:
+        arr = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        return None
+    if arr.ndim != 2 or arr.shape[1] != width or len(arr) == 0 or not np.isfinite(arr).all():
+        return None
+    return arr
+
+
+# -- the artist's set (usd_set.py) -----------------------------------------------------------------
+
+
+def _set_file(spec, label: str, base: Path) -> Path:
+    from .usd_set import split_spec
+
+    return split_spec(spec, base, f"{label} usd")[0]
+
+
+def _predator_keys_from_set(item: dict, label: str, base: Path) -> np.ndarray:
+    """[[predator]] usd = "set.usda:/World/shark": rows (t, x, y, z) of the animated prim's origin."""
+    from .usd_set import read_set_motion
+
+    if "keys" in item:
+        raise UserError(f"{label}: give keys or usd, not both")
+    times, matrices = read_set_motion(item["usd"], base, f"{label} usd")
+    return np.column_stack([times, matrices[:, :3, 3]])
+
+
+def _set_obstacles(table: dict, where: str, base: Path) -> list:
+    """[obstacles] usd = "set.usda" (every Mesh of the set) and prims = [...] (only those under these prims)."""
+    from .usd_set import read_set_meshes, split_spec
+
+    if not table:
+        return []
+    label = f"{where} [obstacles]"
+    _known(table, SET_OBSTACLE_FIELDS, label)
+    if not isinstance(table.get("usd"), str):
+        raise UserError(f"{label} has no usd; add usd = \"set.usda\" (an artist's set: its meshes are obstacles)")
+    path, prim = split_spec(table["usd"], base, f"{label} usd")
+    if prim is not None:
+        raise UserError(f"{label} usd = {table['usd']!r}: name the file only, and the prims in prims = [...] "
+                        "(or one prim in [[obstacle]] usd)")
+    prims = table.get("prims", [])
+    if not (isinstance(prims, list) and all(isinstance(p, str) for p in prims)):
+        raise UserError(f"{label} prims = {prims!r}: give prim paths, e.g. prims = [\"/World/rocks\"]")
+    field = f"{label} usd" if not prims else f"{label} prims"
+    read_set_meshes(str(path), None, field, prims=prims or None)  # every bad input fails here, named
+    return [SetObstacleSpec(path, prims=tuple(prims), field=field)]
+
+
+def _sets_used(predators, obstacles) -> tuple:
+    """Every set file the shot reads, once, in the order met (the export references them)."""
+    paths = [o.path for o in obstacles if isinstance(o, SetObstacleSpec)]
+    paths += [p.source for p in predators if getattr(p, "source", None) is not None]
+    return tuple(dict.fromkeys(paths))
+
+
+def _path(table: dict, label: str, base: Path) -> dict:
+    """A ``[path]`` table with ``usd = "set.usda:/World/path"`` read: its other keys passed through, plus
+    ``points`` ([n, 3] simulation metres, from the set's BasisCurves) and ``closed``; no usd: unchanged."""
+    from .usd_set import read_set_curve
+
+    if "usd" not in table:
+        return dict(table)
+    if "points" in table:
+        raise UserError(f"{label}: give points or usd, not both")
+    points, closed = read_set_curve(table["usd"], base, f"{label} usd")
+    out = {k: v for k, v in table.items() if k != "usd"}
+    out.update(points=points, closed=closed, source=_set_file(table["usd"], label, base))
+    return out
+
+
+def _obstacles(items, where: str, base: Path) -> list:
     out = []
     for label, item in _tables(items, where, "obstacle", OBSTACLE_FIELDS):
-        if not isinstance(item.get("mesh"), str):
-            raise UserError(f"{label} has no mesh; add mesh = \"rock.obj\" (a closed .obj, .stl, .ply or .glb)")
-        mesh = (base / item["mesh"]).resolve()
-        if not mesh.is_file():
-            raise UserError(f"{label} mesh {mesh} does not exist; check the path (relative to the shot file)")
-        position = item.get("position", [0.0, 0.0, 0.0])
-        if not (isinstance(position, list) and len(position) == 3 and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in position)):
-            raise UserError(f"{label} position = {position!r}: give [x, y, z] in metres")
-        scale = _number(item, "scale", 1.0, label, low=1e-9)
-        yaw = item.get("yaw_deg", 0.0)
-        if not isinstance(yaw, (int, float)) or isinstance(yaw, bool):
-            raise UserError(f"{label} yaw_deg = {yaw!r}: give a number of degrees")
-        out.append(ObstacleSpec(mesh, tuple(float(v) for v in position), scale, float(yaw)))
+        kinds = [k for k in ("mesh", "usd", "floor") if k in item]
+        if len(kinds) != 1:
+            raise UserError(f"{label}: give one of mesh = \"rock.obj\" (a closed .obj, .stl, .ply or .glb), "
+                            "usd = \"set.usda:/World/rock\" or floor = -8 (a floor plane, m)"
+                            + (f", not {' and '.join(kinds)}" if kinds else ""))
+        if kinds == ["floor"]:
+            out.append(_floor(item, label))
+        elif kinds == ["usd"]:
+            out.append(_set_obstacle(item, label, base))
+        else:
+            out.append(_mesh_obstacle(item, label, base))
     return out
+
+
+def _only(item: dict, allowed, label: str, what: str) -> None:
+    extra = [k for k in item if k not in allowed]
+    if extra:
+        raise UserError(f"{label}: {extra[0]} does not apply to {what}; drop it")
+
+
+def _mesh_obstacle(item: dict, label: str, base: Path) -> ObstacleSpec:
+    _only(item, ("mesh", "position", "scale", "yaw_deg", "keys", "loop"), label, "a mesh file")
+    if not isinstance(item["mesh"], str):
+        raise UserError(f"{label} mesh = {item['mesh']!r}: give a file name such as \"rock.obj\"")
+    mesh = (base / item["mesh"]).resolve()
+    if not mesh.is_file():
+        raise UserError(f"{label} mesh {mesh} does not exist; check the path (relative to the shot file)")
+    position = item.get("position", [0.0, 0.0, 0.0])
+    if not (isinstance(position, list) and len(position) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in position)):
+        raise UserError(f"{label} position = {position!r}: give [x, y, z] in metres")
+    scale = _number(item, "scale", 1.0, label, low=1e-9)
+    yaw = item.get("yaw_deg", 0.0)
+    if not isinstance(yaw, (int, float)) or isinstance(yaw, bool):
+        raise UserError(f"{label} yaw_deg = {yaw!r}: give a number of degrees")
+    keys, loop = _obstacle_keys(item, label)
+    return ObstacleSpec(mesh, tuple(float(v) for v in position), scale, float(yaw), keys=keys, loop=loop)
+
+
+def _obstacle_keys(item: dict, label: str) -> tuple[tuple, bool]:
+    """[[obstacle]] keys = [[t, x, y, z, yaw_deg], ...] and loop: a mesh that moves."""
+    loop = item.get("loop", False)
+    if not isinstance(loop, bool):
+        raise UserError(f"{label} loop = {loop!r}: give true or false")
+    if "keys" not in item:
+        if loop:
+            raise UserError(f"{label} loop = true needs keys = [[t, x, y, z, yaw_deg], ...]")
+        return (), False
+    for key in ("position", "yaw_deg"):
+        if key in item:
+            raise UserError(f"{label}: {key} and keys both place the mesh; put it in the keys")
+    arr = _rows(item["keys"], 5)
+    if arr is None:
+        raise UserError(f"{label} keys: give rows [time s, x, y, z m, yaw degrees], e.g. keys = "
+                        "[[0, -8, -4, 0, 0], [10, 8, -4, 0, 90]]")
+    if np.any(np.diff(arr[:, 0]) <= 0):
+        raise UserError(f"{label} keys: the times must increase")
+    return tuple(map(tuple, arr)), loop
+
+
+def _set_obstacle(item: dict, label: str, base: Path) -> SetObstacleSpec:
+    """[[obstacle]] usd = "set.usda:/World/rock": one prim of a set, placed (and animated) by the set."""
+    from .usd_set import read_set_meshes, split_spec
+
+    _only(item, ("usd",), label, "an obstacle from a set (the set places it)")
+    field = f"{label} usd"
+    path, prim = split_spec(item["usd"], base, field)
+    if prim is None:
+        raise UserError(f"{field} = {item['usd']!r}: name the prim, e.g. \"{path.name}:/World/rock\" "
+                        "(every mesh of a set: [obstacles] usd)")
+    read_set_meshes(item["usd"], base, field)  # every bad input fails here, named
+    return SetObstacleSpec(path, prim=prim, field=field)
+
+
+def _floor(item: dict, label: str) -> FloorSpec:
+    """[[obstacle]] floor = y: a floor plane (seabed) at height y (m), sloping with normal = [x, y, z]."""
+    _only(item, ("floor", "normal"), label, "a floor plane")
+    height = item["floor"]
+    if not isinstance(height, (int, float)) or isinstance(height, bool) or not np.isfinite(height):
+        raise UserError(f"{label} floor = {height!r}: give the floor's height in metres, e.g. floor = -8")
+    normal = item.get("normal", [0.0, 1.0, 0.0])
+    if not (isinstance(normal, list) and len(normal) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in normal)) \
+            or not np.all(np.isfinite(normal)) or normal[1] <= 0:
+        raise UserError(f"{label} normal = {normal!r}: give [x, y, z] pointing up into the water (y > 0)")
+    return FloorSpec(float(height), tuple(float(v) for v in normal))

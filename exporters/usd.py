@@ -76,6 +76,7 @@ __all__ = [
     "write_school_usd",
     "finite_difference_velocities",
     "shot_layer",
+    "reference_sets",
 ]
 
 ALLOWED_EXTENSIONS = (".usda", ".usdc", ".usd")
@@ -132,6 +133,7 @@ def write_school_usd(
     fish_scope: str = "/World/School",
     point_width: float = 0.02,
     rig_file_name: str | None = None,
+    sets: Sequence[Any] = (),
 ) -> list[Path]:
     """Write the shot ``out_path`` and its rig asset beside it; return ``[shot, rig asset]``.
 
@@ -144,6 +146,8 @@ def write_school_usd(
     Each ``cache.extra_points`` entry ([T, M, 3], NaN rows absent) becomes a ``UsdGeom.Points`` under the
     scope's root prim with constant width ``point_width`` (metres) and per-frame ``ids`` (row indices).
     The rig asset is ``rig_file_name`` or :func:`rig_asset_name`; the shot references it as ``./<name>``.
+    ``sets`` (usd_set.SetInfo) are the artist's sets the shot was made with, referenced lined up
+    (:func:`reference_sets`).
     Both files are written to temporary names and renamed at the end (rig first, then shot): an error
     before the renames leaves no file behind and any previous shot and rig untouched.
     """
@@ -159,6 +163,7 @@ def write_school_usd(
 
     rig_layer = _build_rig_layer(rig, None)
     shot_layer = _build_shot_layer(cache, rig, skel_anim, fish_scope, point_width, f"./{rig_name}")
+    reference_sets(shot_layer, sets, out_path)
     # Shot outermost: the inner (rig) rename happens first, and a failure anywhere removes both temp files.
     with atomic_path(out_path) as shot_tmp, atomic_path(rig_path) as rig_tmp:
         _export(rig_layer, rig_tmp, fmt)
@@ -418,6 +423,39 @@ def shot_layer(cache: "AnimationCache", fish_scope: str, point_width: float,
     for k, prefix in enumerate(prefixes):
         parent = _prim(parent, prefix.name, leaf_type if k == len(prefixes) - 1 else "Xform")
     return layer, scope, parent
+
+
+def reference_sets(layer: Sdf.Layer, sets: Sequence[Any], out_path: Path) -> None:
+    """Reference each set the shot was made with (usd_set.SetInfo: path, to_simulation, timing) under the shot's
+    root prim as ``set`` (``set_1``, ... for more), so that the set shows where the fish saw it: an Xform whose
+    ``xformOp:transform`` is the set-to-simulation map (its metersPerUnit and upAxis; the shot is Y up, metres),
+    a reference by a path relative to the shot, and a layer offset that puts the set's first frame
+    (startTimeCode) at the shot's frame 0 (USD scales the set's timeCodesPerSecond itself). The shot's
+    customLayerData ``cbil.sets`` lists the same paths."""
+    if not sets:
+        return
+    root = layer.GetPrimAtPath(Sdf.Path("/" + layer.defaultPrim))
+    fps = float(layer.timeCodesPerSecond)
+    listed = []
+    for k, info in enumerate(sets):
+        asset = os.path.relpath(Path(info.path).resolve(), Path(out_path).parent.resolve())
+        asset = Path(asset).as_posix()
+        asset = asset if asset.startswith("../") else f"./{asset}"
+        prim = _prim(root, "set" if k == 0 else f"set_{k}", "Xform")
+        matrix = Gf.Matrix4d(*np.asarray(info.to_simulation, np.float64).T.reshape(-1).tolist())  # Gf: row vectors
+        _attr(prim, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, matrix)
+        _attr(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
+        offset = Sdf.LayerOffset(-info.start_time_code * fps / info.time_codes_per_second, 1.0)
+        if info.default_prim:
+            prim.referenceList.Prepend(Sdf.Reference(asset, Sdf.Path(), offset))
+        else:  # no defaultPrim to reference: each root prim of the set under its own name
+            for name in info.root_prims:
+                child = _prim(prim, _identifier(name), "Xform")
+                child.referenceList.Prepend(Sdf.Reference(asset, Sdf.Path("/" + name), offset))
+        listed.append(asset)
+    data = dict(layer.customLayerData)
+    data["cbil"] = {**dict(data.get("cbil", {})), "sets": Vt.StringArray(listed)}
+    layer.customLayerData = data
 
 
 def _build_shot_layer(cache: "AnimationCache", rig: "Rig", anim: Any, fish_scope: str,

@@ -46,7 +46,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from pxr import Sdf, Vt
@@ -58,7 +58,7 @@ from cbil_taichi.rigs.swim import SwimParams, segment_angles, swim_phase, yaw_qu
 
 from .usd import (_attr, _author_extra_points, _check_folder, _check_rig, _define_extra_points, _export,
                   _extent, _format_for, _identifier, _prim, _species_material, _wxyz_to_gf,
-                  finite_difference_velocities, shot_layer)
+                  finite_difference_velocities, reference_sets, shot_layer)
 from .usd_material import bind_material, rig_vertex_colors
 
 if TYPE_CHECKING:
@@ -99,6 +99,7 @@ def write_school_instanced_usd(
     params: InstancingParams = InstancingParams(),
     fish_scope: str = "/World/School",
     point_width: float = 0.02,
+    sets: Sequence[Any] = (),
 ) -> list[Path]:
     """Write ``cache`` as one PointInstancer over baked swim poses of ``rig`` (module docstring); return ``[shot]``.
 
@@ -112,6 +113,7 @@ def write_school_instanced_usd(
     _check_folder(out_path)
     _check_rig(rig)
     layer = _build_layer(cache, rig, swim, params, fish_scope, point_width)
+    reference_sets(layer, sets, out_path)
     with atomic_path(out_path) as tmp:
         _export(layer, tmp, fmt)
     return [out_path]

@@ -19,11 +19,17 @@ positive. Conventions as for the cage (cage.py): metres, +Y up; ``distance`` and
 the obstacle into the water, are a clearance like the cage's, so the nearest of every wall and obstacle is
 ``min(cage.clearance(p), obstacles.distance(p))`` (:meth:`ObstacleField.clearance_with`).
 
+Several obstacles (:class:`ObstacleSet`): every mesh that stays put joins one static grid (their union: one
+lookup however many there are); each moving obstacle (rigid motion keyed in time, sim/motion.py) keeps a grid
+of its own in its own frame, sampled at the inverse-transformed point (:class:`MovingObstacle`), and a floor
+plane is exact (:class:`FloorPlane`). The nearest of them is the obstacles' distance.
+
 Grids are cached by content: ``$CBIL_CACHE_DIR/sdf`` (default ``~/.cache/cbil-taichi/sdf``), one pair in
 the project's weights format named by the SHA-256 of the meshes' vertices and faces (after their transform),
 the resolution, the margin and :data:`SDF_VERSION`; a corrupt entry is rebuilt, never trusted.
 """
 
+import dataclasses
 import hashlib
 import os
 from pathlib import Path
@@ -34,6 +40,7 @@ import taichi as ti
 
 from ..errors import UserError
 from ..weights import read_weights, write_weights
+from .motion import RigidMotion
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf")
 SDF_FORMAT = "cbil-sdf"
@@ -441,78 +448,222 @@ def band_distance(tri: np.ndarray, shape, band: float) -> tuple[np.ndarray, np.n
     return dist.reshape(shape), closest.reshape(tuple(shape) + (3,))
 
 
+# -- several obstacles: static, moving and planes ----------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MovingObstacle:
+    """A rigid obstacle in motion: its grid in its own frame, placed by ``motion`` (``world = R @ local + T``)."""
+
+    grid: SignedDistanceGrid
+    motion: RigidMotion
+
+    def sample(self, points, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(signed distance [...], gradient [..., 3] in the world) at world points [..., 3] at time ``t``."""
+        rot, trans = self.motion.pose(t)
+        dist, grad = self.grid.sample((np.asarray(points, np.float64) - trans) @ rot)  # R^T (p - T), row-wise
+        return dist, grad @ rot.T
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FloorPlane:
+    """A plane through ``point`` with the water on the side ``normal`` points to (a seabed: normal +Y)."""
+
+    point: tuple = (0.0, 0.0, 0.0)
+    normal: tuple = (0.0, 1.0, 0.0)
+
+    def __post_init__(self):
+        n = np.asarray(self.normal, np.float64).reshape(3)
+        if not (np.all(np.isfinite(n)) and np.linalg.norm(n) > 1e-9 and np.all(np.isfinite(self.point))):
+            raise ValueError("a floor plane needs a finite point and a non-zero normal")
+        object.__setattr__(self, "normal", tuple(float(v) for v in n / np.linalg.norm(n)))
+        object.__setattr__(self, "point", tuple(float(v) for v in np.asarray(self.point, np.float64).reshape(3)))
+
+    @property
+    def offset(self) -> float:
+        """``normal . point``: the plane is ``normal . p = offset``."""
+        return float(np.dot(self.normal, self.point))
+
+    def sample(self, points, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        p = np.asarray(points, np.float64)
+        n = np.asarray(self.normal)
+        return p @ n - self.offset, np.broadcast_to(n, p.shape).copy()
+
+
+class ObstacleSet:
+    """Every obstacle of a shot, sampled in numpy at a time: one static grid (the union of every mesh that does
+    not move: one lookup however many meshes), one grid per moving obstacle (each in its own frame, moved
+    rigidly: a grid is never rebuilt), and floor planes. The nearest of them wins, as for walls."""
+
+    def __init__(self, static: SignedDistanceGrid | None = None, moving=(), planes=()):
+        self.static = static
+        self.moving = tuple(moving)
+        self.planes = tuple(planes)
+
+    @property
+    def empty(self) -> bool:
+        return self.static is None and not self.moving and not self.planes
+
+    def sample(self, points, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(signed distance [...], gradient [..., 3]) of the nearest obstacle at world points [..., 3] at time
+        ``t`` seconds; ``ObstacleField.FAR`` and +Y with none."""
+        p = np.asarray(points, np.float64)
+        dist = np.full(p.shape[:-1], ObstacleField.FAR)
+        grad = np.broadcast_to(np.array([0.0, 1.0, 0.0]), p.shape).copy()
+        parts = ([self.static] if self.static is not None else []) + list(self.moving) + list(self.planes)
+        for part in parts:
+            d, g = part.sample(p) if isinstance(part, SignedDistanceGrid) else part.sample(p, t)
+            nearer = d < dist
+            dist = np.where(nearer, d, dist)
+            grad = np.where(nearer[..., None], g, grad)
+        return dist, grad
+
+    def distance(self, points, t: float = 0.0) -> np.ndarray:
+        """Signed distance [...] to the nearest obstacle at time ``t`` (negative inside one)."""
+        return self.sample(points, t)[0]
+
+    def contains(self, points, t: float = 0.0) -> np.ndarray:
+        """bool [...]: whether each point is inside an obstacle at time ``t``."""
+        return self.distance(points, t) < 0
+
+
 # -- Taichi ----------------------------------------------------------------------------------------
 
 
 @ti.data_oriented
+class _GridSampler:
+    """One grid in a Taichi field: ``sample(p)`` is the trilinear distance and unit normal at a point of the
+    grid's own frame (:meth:`SignedDistanceGrid.sample`'s twin)."""
+
+    def __init__(self, grid: SignedDistanceGrid):
+        self.shape = grid.shape
+        self.origin = tuple(float(x) for x in grid.origin)
+        self.voxel_size = float(grid.voxel_size)
+        self.values = ti.field(ti.f32, shape=grid.shape)
+        self.values.from_numpy(grid.values)
+
+    @ti.func
+    def sample(self, p):
+        h = ti.static(self.voxel_size)
+        o = ti.Vector(ti.static(self.origin))
+        top = ti.Vector([ti.static(self.shape[0] - 1.0), ti.static(self.shape[1] - 1.0),
+                         ti.static(self.shape[2] - 1.0)])
+        g = (p - o) / h
+        q = ti.min(ti.max(g, 0.0), top)
+        i0 = ti.min(ti.cast(ti.floor(q), ti.i32), ti.cast(top, ti.i32) - 1)
+        f = q - ti.cast(i0, ti.f32)
+        c000 = self.values[i0[0], i0[1], i0[2]]
+        c001 = self.values[i0[0], i0[1], i0[2] + 1]
+        c010 = self.values[i0[0], i0[1] + 1, i0[2]]
+        c011 = self.values[i0[0], i0[1] + 1, i0[2] + 1]
+        c100 = self.values[i0[0] + 1, i0[1], i0[2]]
+        c101 = self.values[i0[0] + 1, i0[1], i0[2] + 1]
+        c110 = self.values[i0[0] + 1, i0[1] + 1, i0[2]]
+        c111 = self.values[i0[0] + 1, i0[1] + 1, i0[2] + 1]
+        fx, fy, fz = f[0], f[1], f[2]
+        x00 = c000 * (1 - fx) + c100 * fx
+        x01 = c001 * (1 - fx) + c101 * fx
+        x10 = c010 * (1 - fx) + c110 * fx
+        x11 = c011 * (1 - fx) + c111 * fx
+        xy0 = x00 * (1 - fy) + x10 * fy
+        xy1 = x01 * (1 - fy) + x11 * fy
+        value = xy0 * (1 - fz) + xy1 * fz
+        gx = (((c100 - c000) * (1 - fy) + (c110 - c010) * fy) * (1 - fz)
+              + ((c101 - c001) * (1 - fy) + (c111 - c011) * fy) * fz)
+        gy = (x10 - x00) * (1 - fz) + (x11 - x01) * fz
+        gz = xy1 - xy0
+        grad = ti.Vector([gx, gy, gz]) / h
+        out = g - q
+        out_len = out.norm()
+        if out_len > 0:
+            for k in ti.static(range(3)):
+                if out[k] != 0:
+                    grad[k] = out[k] / out_len
+        dist = value + h * out_len
+        normal = ti.Vector([0.0, 1.0, 0.0])
+        length = grad.norm()
+        if length > 1e-12:
+            normal = grad / length
+        return dist, normal
+
+
+@ti.data_oriented
 class ObstacleField:
-    """A :class:`SignedDistanceGrid` in a Taichi field, sampled by ``@ti.func`` s; ``ObstacleField.empty()``
-    (no obstacles) compiles its functions down to constants (nothing sampled, no field allocated)."""
+    """An :class:`ObstacleSet` (or one :class:`SignedDistanceGrid`) in Taichi fields, sampled by ``@ti.func`` s;
+    ``ObstacleField.empty()`` (no obstacles) compiles its functions down to constants (nothing sampled, no
+    field allocated), and a set without moving obstacles compiles to the one static grid lookup it always was.
+
+    Moving obstacles: each pose (R, T) sits in a small field [moving, 12] that :meth:`set_time` rewrites from
+    the keys (``School.step`` calls :meth:`advance` before each step, so the pose is the step's end time); a
+    point is sampled in the obstacle's own grid at ``R^T (p - T)`` and the normal turned back by ``R``. The clock
+    starts at ``start_time`` (a shot's -preroll: time 0 is the first frame)."""
 
     FAR = 1e6
     """The distance ``distance`` returns with no obstacles."""
 
-    def __init__(self, grid: SignedDistanceGrid | None):
-        self.grid = grid
-        self.active = grid is not None
-        self.values = None
-        if self.active:
-            self.shape = grid.shape
-            self.origin = tuple(float(x) for x in grid.origin)
-            self.voxel_size = float(grid.voxel_size)
-            self.values = ti.field(ti.f32, shape=grid.shape)
-            self.values.from_numpy(grid.values)
+    def __init__(self, obstacles: "ObstacleSet | SignedDistanceGrid | None", start_time: float = 0.0):
+        if isinstance(obstacles, SignedDistanceGrid):
+            obstacles = ObstacleSet(obstacles)
+        self.obstacles = obstacles if obstacles is not None else ObstacleSet()
+        self.grid = self.obstacles.static
+        self.active = not self.obstacles.empty
+        self.has_static = self.grid is not None
+        self._static = _GridSampler(self.grid) if self.has_static else None
+        self._moving = [_GridSampler(m.grid) for m in self.obstacles.moving]
+        self.num_moving = len(self._moving)
+        self.moving = self.num_moving > 0
+        self.planes = tuple((tuple(p.normal), p.offset) for p in self.obstacles.planes)
+        self.poses = ti.field(ti.f32, shape=(self.num_moving, 12)) if self.moving else None
+        self.time = float(start_time)
+        self.set_time(self.time)
 
     @classmethod
     def empty(cls) -> "ObstacleField":
         """No obstacles: ``distance`` is ``FAR`` everywhere."""
         return cls(None)
 
+    def set_time(self, t: float) -> None:
+        """Place every moving obstacle at its pose at ``t`` seconds."""
+        self.time = float(t)
+        if self.moving:
+            rows = []
+            for m in self.obstacles.moving:
+                rot, trans = m.motion.pose(self.time)
+                rows.append(np.concatenate([rot.reshape(9), trans]))
+            self.poses.from_numpy(np.asarray(rows, np.float32))
+
+    def advance(self, dt: float) -> None:
+        """The clock moved on by ``dt`` seconds (a simulation step)."""
+        self.set_time(self.time + dt)
+
+    def sample(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """numpy: (distance, gradient) at world points now (:meth:`ObstacleSet.sample` at this field's time)."""
+        return self.obstacles.sample(points, self.time)
+
     @ti.func
     def distance(self, p):
         """Signed distance to the nearest obstacle (negative inside) and its outward unit normal."""
         dist = ti.cast(self.FAR, ti.f32)
         normal = ti.Vector([0.0, 1.0, 0.0])
-        if ti.static(self.active):
-            h = ti.static(self.voxel_size)
-            o = ti.Vector(ti.static(self.origin))
-            top = ti.Vector([ti.static(self.shape[0] - 1.0), ti.static(self.shape[1] - 1.0),
-                             ti.static(self.shape[2] - 1.0)])
-            g = (p - o) / h
-            q = ti.min(ti.max(g, 0.0), top)
-            i0 = ti.min(ti.cast(ti.floor(q), ti.i32), ti.cast(top, ti.i32) - 1)
-            f = q - ti.cast(i0, ti.f32)
-            c000 = self.values[i0[0], i0[1], i0[2]]
-            c001 = self.values[i0[0], i0[1], i0[2] + 1]
-            c010 = self.values[i0[0], i0[1] + 1, i0[2]]
-            c011 = self.values[i0[0], i0[1] + 1, i0[2] + 1]
-            c100 = self.values[i0[0] + 1, i0[1], i0[2]]
-            c101 = self.values[i0[0] + 1, i0[1], i0[2] + 1]
-            c110 = self.values[i0[0] + 1, i0[1] + 1, i0[2]]
-            c111 = self.values[i0[0] + 1, i0[1] + 1, i0[2] + 1]
-            fx, fy, fz = f[0], f[1], f[2]
-            x00 = c000 * (1 - fx) + c100 * fx
-            x01 = c001 * (1 - fx) + c101 * fx
-            x10 = c010 * (1 - fx) + c110 * fx
-            x11 = c011 * (1 - fx) + c111 * fx
-            xy0 = x00 * (1 - fy) + x10 * fy
-            xy1 = x01 * (1 - fy) + x11 * fy
-            value = xy0 * (1 - fz) + xy1 * fz
-            gx = (((c100 - c000) * (1 - fy) + (c110 - c010) * fy) * (1 - fz)
-                  + ((c101 - c001) * (1 - fy) + (c111 - c011) * fy) * fz)
-            gy = (x10 - x00) * (1 - fz) + (x11 - x01) * fz
-            gz = xy1 - xy0
-            grad = ti.Vector([gx, gy, gz]) / h
-            out = g - q
-            out_len = out.norm()
-            if out_len > 0:
-                for k in ti.static(range(3)):
-                    if out[k] != 0:
-                        grad[k] = out[k] / out_len
-            dist = value + h * out_len
-            length = grad.norm()
-            if length > 1e-12:
-                normal = grad / length
+        if ti.static(self.has_static):
+            d0, n0 = self._static.sample(p)
+            dist = d0
+            normal = n0
+        for k in ti.static(range(self.num_moving)):
+            rot = ti.Matrix([[self.poses[k, 0], self.poses[k, 1], self.poses[k, 2]],
+                             [self.poses[k, 3], self.poses[k, 4], self.poses[k, 5]],
+                             [self.poses[k, 6], self.poses[k, 7], self.poses[k, 8]]])
+            trans = ti.Vector([self.poses[k, 9], self.poses[k, 10], self.poses[k, 11]])
+            d, n = self._moving[k].sample(rot.transpose() @ (p - trans))
+            if d < dist:
+                dist = d
+                normal = rot @ n
+        for k in ti.static(range(len(self.planes))):
+            n = ti.Vector(ti.static(self.planes[k][0]))
+            d = n.dot(p) - ti.static(self.planes[k][1])
+            if d < dist:
+                dist = d
+                normal = n
         return dist, normal
 
     @ti.func

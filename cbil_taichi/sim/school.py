@@ -341,6 +341,8 @@ class School:
         array or a CPU torch tensor, read in place."""
         if tuple(actions.shape) != (self.num_agents, 3) or str(actions.dtype) not in ("float32", "torch.float32"):
             raise ValueError(f"actions must be float32 [{self.num_agents}, 3], got {actions.dtype} {actions.shape}")
+        if self.cage.obstacles.moving:  # animated obstacles at the step's end time: the clamp keeps fish out
+            self.cage.obstacles.advance(self.dt)
         overlaps = self._advance(actions, self.neighbour_radius)
         for _ in range(self.sim.collision_iterations - 1):
             if overlaps == 0:
