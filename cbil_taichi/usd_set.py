@@ -130,6 +130,10 @@ def _prim(stage, path: Path, prim_path: str, field: str):
     return prim
 
 
+def _kind(prim) -> str:
+    return f"type {prim.GetTypeName()}" if prim.GetTypeName() else "no type"
+
+
 def _world(prim, time, info: SetInfo) -> np.ndarray:
     """4x4 local -> simulation matrix of ``prim`` at USD time ``time`` (column vectors)."""
     from pxr import UsdGeom
@@ -287,7 +291,7 @@ def read_set_meshes(spec, base: Path | None = None, field: str = "[obstacles] us
                   and UsdGeom.Imageable(p).ComputeVisibility(time) != UsdGeom.Tokens.invisible]
         if not meshes:
             what = (f"set {path.name} holds no Mesh" if root.IsPseudoRoot() else
-                    f"{root.GetPath()} in {path.name} is a {root.GetTypeName() or 'typeless prim'} with no Mesh under it")
+                    f"{root.GetPath()} in {path.name} ({_kind(root)}) has no Mesh under it")
             raise UserError(f"{field}: {what}; name a Mesh prim (or an Xform holding meshes) of the set")
         if one:
             for m in meshes:
@@ -350,18 +354,22 @@ def read_set_curve(spec, base: Path | None = None, field: str = "[path] usd") ->
     """A set's path curve (``"set.usda:/World/path"``, a UsdGeom.BasisCurves of one curve) as a polyline in
     simulation metres [n, 3] float64 at the set's first frame, and whether it is closed (``wrap =
     "periodic"``: the last point joins the first, which is not repeated). Linear curves keep their vertices;
-    cubic bezier, bspline and catmullRom curves are sampled, ``CURVE_SAMPLES_PER_SEGMENT`` points a segment."""
-    from pxr import UsdGeom
+    cubic bezier, bspline and catmullRom curves are sampled, ``CURVE_SAMPLES_PER_SEGMENT`` points a segment. The
+    prim may also be an Xform holding the one curve (a curve object as Blender writes it)."""
+    from pxr import Usd, UsdGeom
 
     path, prim_path = split_spec(spec, base, field)
     if prim_path is None:
         raise UserError(f"{field} = {spec!r}: name the curve prim, e.g. \"{Path(spec).name}:/World/path\"")
     stage, info = open_set(path, field)
     prim = _prim(stage, path, prim_path, field)
-    if not prim.IsA(UsdGeom.BasisCurves):
-        hint = " (convert it to a Bezier or poly curve)" if prim.IsA(UsdGeom.NurbsCurves) else ""
-        raise UserError(f"{field}: {prim_path} in {path.name} is a {prim.GetTypeName() or 'typeless prim'}, not a "
-                        f"BasisCurves{hint}; name the path's curve")
+    if not prim.IsA(UsdGeom.BasisCurves):  # a curve object: an Xform holding one curve (Blender's layout)
+        held = [p for p in Usd.PrimRange(prim) if p.IsA(UsdGeom.BasisCurves)]
+        if len(held) != 1 or prim.IsA(UsdGeom.NurbsCurves):
+            hint = " (convert it to a Bezier or poly curve)" if prim.IsA(UsdGeom.NurbsCurves) else ""
+            raise UserError(f"{field}: {prim_path} in {path.name} ({_kind(prim)}) is not a BasisCurves"
+                            f"{hint} and holds {len(held)} of them; name the path's curve")
+        prim, prim_path = held[0], str(held[0].GetPath())
     curves = UsdGeom.BasisCurves(prim)
     time = _first_time(info)
     points = curves.GetPointsAttr().Get(time)
@@ -408,8 +416,8 @@ def read_set_motion(spec, base: Path | None = None, field: str = "[[predator]] u
     stage, info = open_set(path, field)
     prim = _prim(stage, path, prim_path, field)
     if not prim.IsA(UsdGeom.Xformable):
-        raise UserError(f"{field}: {prim_path} in {path.name} is a {prim.GetTypeName() or 'typeless prim'}, not an "
-                        "Xform; name the animated object's Xform")
+        raise UserError(f"{field}: {prim_path} in {path.name} ({_kind(prim)}) is not an Xform; name the animated "
+                        "object's Xform")
     codes = _motion_time_codes(prim)
     if len(codes) < 2:
         raise UserError(f"{field}: {prim_path} in {path.name} is not animated (its transform has no time samples); "
