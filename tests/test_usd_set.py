@@ -269,24 +269,44 @@ controller = "rules"
 """
 
 
-def test_a_shot_file_reads_obstacles_and_a_predator_from_the_set(reef, tmp_path):
-    from cbil_taichi.shot import SetObstacleSpec
+def test_a_shot_made_with_a_set_reads_it_and_references_it(reef, tmp_path):
+    """A shot file whose obstacles (a static rock, a moving cube) and predator come from the set, with a floor plane
+    and a keyed mesh, reads; `cbil simulate` on the rock and the shark: the exported predator follows the set's
+    shark and the USD references the set lined up."""
+    import trimesh
+    from pxr import Usd, UsdGeom
+
+    from cbil_taichi.shot import FloorSpec, ObstacleSpec, SetObstacleSpec
     from cbil_taichi.shotfile import _path, load_shot_file
 
-    text = SHOT + ('\n[obstacles]\nusd = "set.usda"\nprims = ["/World/rock"]\n'
-                   '\n[[obstacle]]\nusd = "set.usda:/World/lift"\n'
-                   '\n[[obstacle]]\nfloor = -8.5\n'
-                   '\n[[predator]]\nusd = "set.usda:/World/shark"\nradius = 0.8\n')
-    (tmp_path / "s.toml").write_text(text)
+    trimesh.creation.box((1, 1, 1)).export(tmp_path / "crate.obj")
+    rock_and_shark = ('\n[obstacles]\nusd = "set.usda"\nprims = ["/World/rock"]\n'
+                      '\n[[predator]]\nusd = "set.usda:/World/shark"\nradius = 0.8\n')
+    more = ('\n[[obstacle]]\nusd = "set.usda:/World/lift"\n'
+            '\n[[obstacle]]\nfloor = -8.5\n'
+            '\n[[obstacle]]\nmesh = "crate.obj"\nkeys = [[0, 3, -2, 3, 0], [2, 3, -2, -3, 90]]\n')
+    (tmp_path / "s.toml").write_text(SHOT + rock_and_shark + more)
     settings = load_shot_file(tmp_path / "s.toml", tmp_path / "x.usda")
-    assert [type(o).__name__ for o in settings.obstacles] == ["SetObstacleSpec", "SetObstacleSpec", "FloorSpec"]
-    assert isinstance(settings.obstacles[0], SetObstacleSpec) and settings.sets == (reef.resolve(),)
+    kinds = [SetObstacleSpec, SetObstacleSpec, FloorSpec, ObstacleSpec]
+    assert [type(o) for o in settings.obstacles] == kinds and settings.sets == (reef.resolve(),)
+    assert settings.obstacles[3].keys[1] == (2.0, 3.0, -2.0, -3.0, 90.0)
     keys = np.array(settings.predators[0].keys)
     assert np.allclose(keys[0], [0, -10, -4, 0]) and np.allclose(keys[-1], [2, 10, -4, 0])
-    assert settings.predators[0].source == reef.resolve()
     table = _path({"usd": "set.usda:/World/path", "width": 2.0, "speed": 1.0}, "[path]", tmp_path)
     assert table["width"] == 2.0 and table["speed"] == 1.0 and not table["closed"] and "usd" not in table
     assert np.allclose(table["points"][-1], [5, -3, -5])
+
+    (tmp_path / "s.toml").write_text(SHOT + rock_and_shark)  # (the moving ones are simulated above)
+    out = tmp_path / "shot" / "reef.usda"
+    result = run_cbil("simulate", tmp_path / "s.toml", "--out", out, "--quiet")
+    assert result.returncode == 0, result.stderr
+    stage = Usd.Stage.Open(str(out))
+    assert list(stage.GetRootLayer().customLayerData["cbil"]["sets"]) == ["../set.usda"]
+    shark = UsdGeom.Xformable(stage.GetPrimAtPath("/World/set/shark"))
+    predator = UsdGeom.Points(stage.GetPrimAtPath("/World/predator_0"))
+    for frame in (0, 10, 19):  # 10 fps: the shark of the set and the exported predator agree
+        at = np.array(shark.ComputeLocalToWorldTransform(frame), np.float64)[3, :3]
+        assert np.allclose(predator.GetPointsAttr().Get(frame)[0], at, atol=1e-3), frame
 
 
 def _bad_set_cases(tmp_path):
