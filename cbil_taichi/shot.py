@@ -207,8 +207,9 @@ class ShotSettings:
     predators: tuple = ()
     """PredatorSpecs the school flees; each exported as a point set ``predator_<i>`` to attach a model to."""
     obstacles: tuple = ()
-    """ObstacleSpecs: meshes inside the cage that every fish's head, middle and tail keep out of, and that the
-    rules, the priors' observation and the clamp see as walls (one clearance)."""
+    """ObstacleSpecs (mesh files, placed or keyed), SetObstacleSpecs (meshes of a USD set) and FloorSpecs (floor
+    planes): what every fish's head, middle and tail keep out of, and that the rules, the priors' observation and
+    the clamp see as walls (one clearance)."""
     sets: tuple = ()
     """USD sets (paths) the shot was made with: a USD export references them under /World/set, lined up."""
 

@@ -238,9 +238,11 @@ def _set_obstacles(table: dict, where: str, base: Path) -> list:
     return [SetObstacleSpec(path, prims=tuple(prims), field=field)]
 
 
-def _sets_used(predators, obstacles) -> tuple:
-    """Every set file the shot reads, once, in the order met (the export references them)."""
-    paths = [o.path for o in obstacles if isinstance(o, SetObstacleSpec)]
+def _sets_used(predators, obstacles, paths=()) -> tuple:
+    """Every set file the shot reads, once, in the order met (the export references them); ``paths``: ``[path]``
+    tables read by :func:`_path` (their ``source``)."""
+    paths = [t["source"] for t in paths if t.get("source") is not None]
+    paths += [o.path for o in obstacles if isinstance(o, SetObstacleSpec)]
     paths += [p.source for p in predators if getattr(p, "source", None) is not None]
     return tuple(dict.fromkeys(paths))
 

@@ -333,12 +333,14 @@ def cubic_polyline(points: np.ndarray, basis: str, wrap: str, samples: int = CUR
         wrap, n = "nonperiodic", n + 2
     if wrap == "periodic":
         if n < 4 or (step == 3 and n % 3):
-            raise ValueError(f"{n} vertices do not make a periodic {basis} curve" + (" (a multiple of 3)" if step == 3 else ""))
+            need = " (a multiple of 3)" if step == 3 else " (4 or more)"
+            raise ValueError(f"{n} vertices do not make a periodic {basis} curve{need}")
         segments = n // step
         idx = (np.arange(segments)[:, None] * step + np.arange(4)[None, :]) % n
     else:
         if n < 4 or (n - 4) % step:
-            raise ValueError(f"{n} vertices do not make a {basis} curve" + (" (3k + 1 of them)" if step == 3 else " (4 or more)"))
+            need = " (3k + 1 of them)" if step == 3 else " (4 or more)"
+            raise ValueError(f"{n} vertices do not make a {basis} curve{need}")
         segments = (n - 4) // step + 1
         idx = np.arange(segments)[:, None] * step + np.arange(4)[None, :]
     u = np.linspace(0.0, 1.0, samples, endpoint=False)
@@ -376,8 +378,9 @@ def read_set_curve(spec, base: Path | None = None, field: str = "[path] usd") ->
     counts = curves.GetCurveVertexCountsAttr().Get(time)
     if points is None or counts is None or len(counts) != 1 or counts[0] != len(points) or len(points) < 2:
         n = 0 if counts is None else len(counts)
-        raise UserError(f"{field}: {prim_path} in {path.name} holds {n} curves of {0 if points is None else len(points)}"
-                        " points; a path is one curve of at least 2 points")
+        count = 0 if points is None else len(points)
+        raise UserError(f"{field}: {prim_path} in {path.name} holds {n} curves of {count} points; a path is one "
+                        "curve of at least 2 points")
     kind = curves.GetTypeAttr().Get(time) or "cubic"
     basis = curves.GetBasisAttr().Get(time) or "bezier"
     wrap = curves.GetWrapAttr().Get(time) or "nonperiodic"

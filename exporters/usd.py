@@ -18,6 +18,8 @@ Layout of a shot written by :func:`write_school_usd` (``shot.usda``)::
       /Looks/tuna                       Material: UsdPreviewSurface reading displayColor (exporters/usd_material.py)
       /food                             Points, one per ``cache.extra_points`` entry (time-sampled, NaN rows
                                         skipped; ``ids`` and ``velocities`` per frame)
+      /set                              with ``sets``: Xform (the set-to-simulation transform) referencing the
+                                        artist's USD set the shot was made with (:func:`reference_sets`)
 
 and of the rig asset (:func:`write_rig_asset`, ``shot_tuna_rig.usda``)::
 
@@ -444,7 +446,8 @@ def reference_sets(layer: Sdf.Layer, sets: Sequence[Any], out_path: Path) -> Non
         prim = _prim(root, "set" if k == 0 else f"set_{k}", "Xform")
         matrix = Gf.Matrix4d(*np.asarray(info.to_simulation, np.float64).T.reshape(-1).tolist())  # Gf: row vectors
         _attr(prim, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, matrix)
-        _attr(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
+        _attr(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]),
+              uniform=True)
         offset = Sdf.LayerOffset(-info.start_time_code * fps / info.time_codes_per_second, 1.0)
         if info.default_prim:
             prim.referenceList.Prepend(Sdf.Reference(asset, Sdf.Path(), offset))

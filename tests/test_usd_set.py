@@ -316,7 +316,8 @@ def _bad_set_cases(tmp_path):
     return {
         "missing set": (obstacle.format("nope.usda:/World/rock"), "[[obstacle]] #1 usd: set", "does not exist"),
         "missing prim": (obstacle.format("set.usda:/World/reef"), "[[obstacle]] #1 usd:", "has no prim /World/reef"),
-        "wrong type": (obstacle.format("set.usda:/World/path"), "[[obstacle]] #1 usd:", "(type BasisCurves) has no Mesh under it"),
+        "wrong type": (obstacle.format("set.usda:/World/path"), "[[obstacle]] #1 usd:",
+                       "(type BasisCurves) has no Mesh under it"),
         "not watertight": ('\n[obstacles]\nusd = "open.usda"\n', "[obstacles] usd:", "not watertight"),
         "not usd": (obstacle.format("junk.usda:/World/rock"), "[[obstacle]] #1 usd:", "does not open as USD"),
         "predator not animated": ('\n[[predator]]\nusd = "set.usda:/World/rock"\n', "[[predator]] #1 usd:",
