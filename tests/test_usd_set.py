@@ -277,12 +277,13 @@ def test_a_shot_made_with_a_set_reads_it_and_references_it(reef, tmp_path):
     from pxr import Usd, UsdGeom
 
     from cbil_taichi.shot import FloorSpec, ObstacleSpec, SetObstacleSpec
-    from cbil_taichi.shotfile import _path, load_shot_file
+    from cbil_taichi.shotfile import load_shot_file
 
     trimesh.creation.box((1, 1, 1)).export(tmp_path / "crate.obj")
     rock_and_shark = ('\n[obstacles]\nusd = "set.usda"\nprims = ["/World/rock"]\n'
                       '\n[[predator]]\nusd = "set.usda:/World/shark"\nradius = 0.8\n')
-    more = ('\n[[obstacle]]\nusd = "set.usda:/World/lift"\n'
+    more = ('\n[path]\nusd = "set.usda:/World/path"\nwidth = 2.0\nspeed = 1.2\n'
+            '\n[[obstacle]]\nusd = "set.usda:/World/lift"\n'
             '\n[[obstacle]]\nfloor = -8.5\n'
             '\n[[obstacle]]\nmesh = "crate.obj"\nkeys = [[0, 3, -2, 3, 0], [2, 3, -2, -3, 90]]\n')
     (tmp_path / "s.toml").write_text(SHOT + rock_and_shark + more)
@@ -292,9 +293,9 @@ def test_a_shot_made_with_a_set_reads_it_and_references_it(reef, tmp_path):
     assert settings.obstacles[3].keys[1] == (2.0, 3.0, -2.0, -3.0, 90.0)
     keys = np.array(settings.predators[0].keys)
     assert np.allclose(keys[0], [0, -10, -4, 0]) and np.allclose(keys[-1], [2, 10, -4, 0])
-    table = _path({"usd": "set.usda:/World/path", "width": 2.0, "speed": 1.0}, "[path]", tmp_path)
-    assert table["width"] == 2.0 and table["speed"] == 1.0 and not table["closed"] and "usd" not in table
-    assert np.allclose(table["points"][-1], [5, -3, -5])
+    (path,) = settings.paths
+    assert path.width == 2.0 and path.speed == 1.2 and not path.closed and path.source == reef.resolve()
+    assert np.allclose(path.points, [[0, -3, 0], [5, -3, 0], [5, -3, -5]])
 
     (tmp_path / "s.toml").write_text(SHOT + rock_and_shark)  # (the moving ones are simulated above)
     out = tmp_path / "shot" / "reef.usda"
@@ -328,6 +329,10 @@ def _bad_set_cases(tmp_path):
                               "position does not apply"),
         "bad obstacle keys": ('\n[[obstacle]]\nmesh = "rock.obj"\nkeys = [[0, 1, 2, 3]]\n', "[[obstacle]] #1 keys",
                               "give rows [time s, x, y, z m, yaw degrees]"),
+        "path not a curve": ('\n[path]\nusd = "set.usda:/World/rock"\n', "[[path]] #1 usd:",
+                             "is not a BasisCurves"),
+        "path points and usd": ('\n[path]\nusd = "set.usda:/World/path"\npoints = [[0, 0, 0], [1, 0, 0]]\n',
+                                "[[path]] #1", "points or usd, not both"),
         "floor normal down": ('\n[[obstacle]]\nfloor = -3\nnormal = [0, -1, 0]\n', "[[obstacle]] #1 normal",
                               "pointing up"),
     }
