@@ -5,6 +5,8 @@ input of the set's fields is one line naming the field, exit code 2, nothing wri
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 import pytest
 
@@ -123,18 +125,11 @@ def test_the_exported_shot_references_the_set_lined_up(reef, tmp_path):
     the shark's composed motion is at the shot's frames where the keys put the predator."""
     from pxr import Usd, UsdGeom
 
-    from cbil_taichi.cache import AnimationCache
     from cbil_taichi.exporters.usd_instanced import write_school_instanced_usd
     from cbil_taichi.rigs.fish import build_fish_rig
     from cbil_taichi.usd_set import read_set_meshes, read_set_motion, set_info
 
-    frames, fish = 31, 2
-    q = np.tile([1.0, 0, 0, 0], (frames, fish, 1)).astype(np.float32)
-    cache = AnimationCache(positions=np.zeros((frames, fish, 3), np.float32), orientations=q,
-                           speeds=np.ones((frames, fish), np.float32), turn_rates=np.zeros((frames, fish), np.float32),
-                           ids=np.arange(fish, dtype=np.int32), body_lengths=np.ones(fish, np.float32),
-                           colors=np.full((fish, 3), 0.5, np.float32), phase_offsets=np.zeros(fish, np.float32),
-                           fps=30.0, species="tuna")
+    cache = _still_cache(31, 2, 30.0)
     out = tmp_path / "shots" / "shot.usda"
     out.parent.mkdir()
     write_school_instanced_usd(out, cache, build_fish_rig(), sets=[set_info(reef)])
@@ -269,10 +264,10 @@ controller = "rules"
 """
 
 
-def test_a_shot_made_with_a_set_reads_it_and_references_it(reef, tmp_path):
-    """A shot file whose obstacles (a static rock, a moving cube) and predator come from the set, with a floor plane
-    and a keyed mesh, reads; `cbil simulate` on the rock and the shark: the exported predator follows the set's
-    shark and the USD references the set lined up."""
+def test_a_shot_made_with_a_set_reads_it_and_references_it(reef, tmp_path, monkeypatch):
+    """A shot file whose path, obstacles (a static rock, a moving cube) and predator come from the set, with a floor
+    plane and a keyed mesh, reads; `cbil simulate`'s USD references the set, whose shark is where the predator's
+    keys say at the shot's frames."""
     import trimesh
     from pxr import Usd, UsdGeom
 
@@ -297,17 +292,34 @@ def test_a_shot_made_with_a_set_reads_it_and_references_it(reef, tmp_path):
     assert path.width == 2.0 and path.speed == 1.2 and not path.closed and path.source == reef.resolve()
     assert np.allclose(path.points, [[0, -3, 0], [5, -3, 0], [5, -3, -5]])
 
-    (tmp_path / "s.toml").write_text(SHOT + rock_and_shark)  # (the moving ones are simulated above)
+    # the export of `cbil simulate` (its simulation stubbed: obstacles and predators are simulated above)
+    (tmp_path / "s.toml").write_text(SHOT + rock_and_shark)
+    frames = 20
+    cache = _still_cache(frames, 12, 10.0)
+    stub = types.SimpleNamespace(name="stub")
+    monkeypatch.setattr("cbil_taichi.shot._simulate", lambda *args, **kwargs: (cache, stub))
     out = tmp_path / "shot" / "reef.usda"
     result = run_cbil("simulate", tmp_path / "s.toml", "--out", out, "--quiet")
     assert result.returncode == 0, result.stderr
     stage = Usd.Stage.Open(str(out))
     assert list(stage.GetRootLayer().customLayerData["cbil"]["sets"]) == ["../set.usda"]
     shark = UsdGeom.Xformable(stage.GetPrimAtPath("/World/set/shark"))
-    predator = UsdGeom.Points(stage.GetPrimAtPath("/World/predator_0"))
-    for frame in (0, 10, 19):  # 10 fps: the shark of the set and the exported predator agree
+    predator = settings.predators[0].path()
+    for frame in (0, 10, 19):  # 10 fps: the set's shark in the shot is where the predator's keys put it
         at = np.array(shark.ComputeLocalToWorldTransform(frame), np.float64)[3, :3]
-        assert np.allclose(predator.GetPointsAttr().Get(frame)[0], at, atol=1e-3), frame
+        assert np.allclose(predator(frame / 10.0)[:3], at, atol=1e-6), frame
+
+
+def _still_cache(frames: int, fish: int, fps: float):
+    """An AnimationCache of ``fish`` fish standing at the origin for ``frames`` frames."""
+    from cbil_taichi.cache import AnimationCache
+
+    return AnimationCache(positions=np.zeros((frames, fish, 3), np.float32),
+                          orientations=np.tile([1.0, 0, 0, 0], (frames, fish, 1)).astype(np.float32),
+                          speeds=np.ones((frames, fish), np.float32), turn_rates=np.zeros((frames, fish), np.float32),
+                          ids=np.arange(fish, dtype=np.int32), body_lengths=np.ones(fish, np.float32),
+                          colors=np.full((fish, 3), 0.5, np.float32), phase_offsets=np.zeros(fish, np.float32),
+                          fps=fps, species="tuna")
 
 
 def _bad_set_cases(tmp_path):

@@ -69,12 +69,12 @@ def main(out: Path = HERE / "reef_set.usda") -> None:
     curve.CreateWrapAttr(UsdGeom.Tokens.nonperiodic)
     curve.CreateWidthsAttr(Vt.FloatArray([10.0]))
 
-    shark = UsdGeom.Xform.Define(stage, "/World/shark")  # crosses the stream at 1.2 m/s from 0 to 30 s
+    shark = UsdGeom.Xform.Define(stage, "/World/shark")  # crosses the stream at 1 m/s from 0 to 32 s
     move = shark.AddTranslateOp()
     shark.AddRotateXYZOp().Set(Gf.Vec3f(0, 0, -90))  # heading along the simulation's +z (the set's -y)
-    start, end = to_set([2.0, -5.0, -14.0]), to_set([2.0, -5.0, 22.0])
-    for frame in range(1, 1 + 30 * FPS + 1):
-        w = (frame - 1) / (30 * FPS)
+    start, end, seconds = to_set([2.0, -5.0, -10.0]), to_set([2.0, -5.0, 22.0]), 32
+    for frame in range(1, 1 + seconds * FPS + 1):
+        w = (frame - 1) / (seconds * FPS)
         move.Set(Gf.Vec3d(*(start * (1 - w) + end * w)), frame)
     stage.GetRootLayer().documentation = "reef set for examples/shots/reef_pass.toml (examples/shots/make_reef_set.py)"
     stage.GetRootLayer().Export(str(out))
