@@ -90,6 +90,34 @@ class ObstacleSpec:
         return m
 
 
+@dataclasses.dataclass(frozen=True)
+class FoodSpec:
+    """A drop of food pellets (a shot file's ``[[food]]``; sim/food.py): ``count`` pellets enter the water at
+    ``time``, scattered over a horizontal disc of radius ``spread`` around ``position``, then sink."""
+
+    time: float
+    """Seconds from the first frame."""
+    position: tuple
+    """The drop's centre (x, y, z), metres; y = 0 is the water surface."""
+    count: int
+    spread: float = 1.0
+    """Radius of the disc the pellets scatter over, metres."""
+    sink_speed: float = 0.1
+    """Terminal sinking speed, m/s: the middle of the 0.087 to 0.144 m/s that Vassallo et al. (2006, Aquaculture
+    Research 37:119-126) measured for 3 to 6 mm sea bream and sea bass feed pellets in sea water."""
+    bottom_seconds: float = 600.0
+    """How long a pellet rests on the bottom (still edible) before it dissolves, s: Vassallo et al.'s pellets kept
+    their size after 10 minutes in water. 0: gone on landing, as through a net pen's floor."""
+
+
+MAX_PELLETS = 20000
+"""At most this many pellets in a shot: each fish looks for the nearest of them every step."""
+DEFAULT_DROP_EVERY = 2.0
+DEFAULT_DROP_COUNT = 12
+"""A feeding shot without drops of its own (``cbil simulate --task feeding``, examples/feeding.py) gets a drop of
+this many pellets at the surface every ``DEFAULT_DROP_EVERY`` seconds (``default_food``)."""
+
+
 MAX_OBSTACLE_SHARE = 0.9
 """An obstacle set that fills more of the cage than this leaves the school no water: refused."""
 
@@ -158,6 +186,9 @@ class ShotSettings:
     obstacles: tuple = ()
     """ObstacleSpecs: meshes inside the cage that every fish's head, middle and tail keep out of, and that the
     rules, the priors' observation and the clamp see as walls (one clearance)."""
+    food: tuple = ()
+    """FoodSpecs: drops of sinking pellets, exported as the point set ``food`` (one point per pellet on every
+    frame, zero width while it is not in the water); a feeding shot without any gets ``default_food``."""
 
 
 def shipped_prior(task: str, species: str | None = None, scene: str | None = None) -> Path:
@@ -200,15 +231,15 @@ def shipped_tasks(species: str) -> list[str]:
     return sorted({m["task"] for m in metas if m.get("species") == species and isinstance(m.get("task"), str)})
 
 
-def build_controller(settings: ShotSettings, task: TaskConfig, prior):
+def build_controller(settings: ShotSettings, task: TaskConfig, prior, food=None):
     """The controller for a shot (``controllers.registry.shot_controller``); ``prior`` is the loaded
-    prior for 'learned'. In a reference scene the rules measure their metre lengths in the species'
-    body lengths (see ``ShotSettings.scene``)."""
+    prior for 'learned', ``food`` the shot's pellets (``shot_food``). In a reference scene the rules measure
+    their metre lengths in the species' body lengths (see ``ShotSettings.scene``)."""
     from .controllers.registry import shot_controller
 
     scale = 1.0 if settings.scene is None else float(_scene(settings).species_config.body_length)
     return shot_controller(settings.controller, task, prior=prior, seed=settings.seed, length_scale=scale,
-                           decision_period=settings.decision_period)
+                           decision_period=settings.decision_period, food=food)
 
 
 def _scene(settings: ShotSettings):
@@ -530,6 +561,7 @@ def _check(settings: ShotSettings, need_prior: bool = True):
 
     for obstacle in settings.obstacles:  # a missing, unreadable or open mesh fails before anything runs
         load_obstacle_mesh(obstacle.path, obstacle.transform())
+    check_food(settings, species)
     for seg in settings.schedule[1:]:  # the first is the shot's own task and controller, checked above
         if seg.controller == "learned":
             _segment_prior(seg, species, settings)
@@ -559,12 +591,13 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
         school.reset(settings.seed, heading=settings.direction if circling else "random")
     if grid is not None:
         _out_of_obstacles(school, grid)
+    food = shot_food(settings, species, school)
     builtin = controller is None
     if builtin:
-        controller = build_controller(settings, task, prior)
-    extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
+        controller = build_controller(settings, task, prior, food=food)
+    extra = {} if food is None else {"food": lambda: _step_food(food)}
     if settings.schedule or settings.predators:
-        controller, predator_points = _behaviour_layer(settings, species, controller)
+        controller, predator_points = _behaviour_layer(settings, species, controller, food)
         extra.update(predator_points)
     from .progress import progress_bar
 
@@ -615,9 +648,10 @@ def _out_of_obstacles(school, grid) -> None:
     school.pos.from_numpy(positions.astype(np.float32))
 
 
-def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):
+def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food=None):
     """The shot's schedule and predators as one BehaviourLayer (the first segment's controller is ``first``, made
-    by the caller as a single-behaviour shot's); returns it and the predators' recorded points."""
+    by the caller as a single-behaviour shot's; every segment steers by the shot's ``food``); returns it and the
+    predators' recorded points."""
     from .behaviour.layer import BehaviourLayer, Segment
     from .behaviour.rules import PredatorFlight
 
@@ -627,7 +661,7 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):
                           max_target_speed=seg.target_speed)
         prior = _segment_prior(seg, species, settings) if seg.controller == "learned" else None
         one = dataclasses.replace(settings, controller=seg.controller, seed=seg.seed)
-        segments.append(Segment(seg.start, build_controller(one, task, prior), blend=seg.blend, name=seg.task))
+        segments.append(Segment(seg.start, build_controller(one, task, prior, food), blend=seg.blend, name=seg.task))
     rules = [PredatorFlight(p.path(), radius=p.radius, flight_distance=p.flight_distance,
                             alert_distance=p.alert_distance) for p in settings.predators]
     layer = BehaviourLayer(segments, rules, start_time=-settings.preroll)
@@ -652,16 +686,83 @@ def _segment_prior(seg: ScheduleSegment, species: SpeciesConfig, settings: ShotS
     return prior
 
 
-def _extra_points(controller, task: TaskConfig) -> dict:
-    """Feeding shots also record the food, stepped (eaten and respawned) with the school."""
-    if task.name != "feeding":
-        return {}
-    tasks = lambda: controller.tasks  # bound at record time  # noqa: E731
+def default_food(settings: ShotSettings, cage: CageConfig) -> tuple:
+    """The drops of a feeding shot that has none of its own: ``DEFAULT_DROP_COUNT`` pellets at the surface every
+    ``DEFAULT_DROP_EVERY`` seconds from 0, each drop at a point drawn from the shot's seed within half the
+    distance from the cage's centre to its side wall (a ring: along the middle of its corridor)."""
+    rng = np.random.default_rng([settings.seed, 5])
+    drops = []
+    reach = cage.radius if cage.is_round else min(cage.width, cage.length) / 2
+    for t in np.arange(0.0, settings.seconds, DEFAULT_DROP_EVERY):
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        if cage.shape == "ring":
+            r = 0.5 * (cage.radius + cage.inner_radius)
+        else:
+            r = 0.5 * reach * np.sqrt(rng.uniform())
+        drops.append(FoodSpec(time=float(t), position=(float(r * np.cos(a)), 0.0, float(r * np.sin(a))),
+                              count=DEFAULT_DROP_COUNT))
+    return tuple(drops)
 
-    def food():
-        tasks().step_food()
-        return tasks().food_pos.to_numpy()[: task.food_per_env]
-    return {"food": food}
+
+def shot_drops(settings: ShotSettings, species: SpeciesConfig) -> tuple:
+    """The shot's food drops: its own, else ``default_food`` for a feeding shot (any segment feeding), else ()."""
+    if settings.food:
+        return tuple(settings.food)
+    feeding = settings.task == "feeding" or any(seg.task == "feeding" for seg in settings.schedule)
+    return default_food(settings, shot_cage(settings, species)) if feeding else ()
+
+
+def check_food(settings: ShotSettings, species: SpeciesConfig, label: Callable[[int], str] | None = None) -> None:
+    """A UserError (one line naming the drop: ``label(n)`` for the n-th, from 1) for food that no shot can drop: a
+    drop outside the volume or the shot, a count or speed out of range, too many pellets, or food for birds."""
+    if not settings.food:
+        return
+    label = label or (lambda n: f"food drop #{n}")
+    if species.kind != "fish":
+        raise UserError(f"{label(1)}: food drops are pellets sinking in water; {species.name} is a {species.kind}: "
+                        "remove the drops")
+    cage = shot_cage(settings, species)
+    bottom, top = cage.bounds_y(species.kind)
+    total = 0
+    for n, drop in enumerate(settings.food, start=1):
+        what = label(n)
+        if not 0.0 <= drop.time <= settings.seconds:
+            raise UserError(f"{what} time = {drop.time:g}: give seconds from 0 to the shot's {settings.seconds:g}")
+        if isinstance(drop.count, bool) or not isinstance(drop.count, (int, np.integer)) or drop.count < 1:
+            raise UserError(f"{what} count = {drop.count!r}: give a whole number of pellets >= 1")
+        p = np.asarray(drop.position, np.float64)
+        if p.shape != (3,) or not np.isfinite(p).all() or not bottom <= p[1] <= top or cage.side_clearance(p) < 0:
+            raise UserError(f"{what} position = {list(drop.position)}: outside the volume (y from {bottom:g} to "
+                            f"{top:g} m, inside the side walls); move it into the water")
+        if not (drop.spread >= 0 and drop.sink_speed >= 0 and drop.bottom_seconds >= 0):
+            raise UserError(f"{what}: spread, sink_speed and bottom_seconds must be >= 0")
+        total += int(drop.count)
+    if total > MAX_PELLETS:
+        raise UserError(f"{label(len(settings.food))}: the drops hold {total:,} pellets, more than {MAX_PELLETS:,}; "
+                        "drop fewer")
+
+
+def shot_food(settings: ShotSettings, species: SpeciesConfig, school):
+    """The shot's pellets on ``school`` (sim/food.py ``Food``, every drop's pellets scattered by the shot's seed),
+    or None for a shot without food."""
+    drops = shot_drops(settings, species)
+    if not drops:
+        return None
+    from .sim.food import Food, PelletPlan, scatter_drop
+
+    rng = np.random.default_rng([settings.seed, 7])
+    cage = shot_cage(settings, species)
+    positions = [scatter_drop(rng, cage, d.position, int(d.count), d.spread) for d in drops]
+    per = lambda key: np.concatenate([np.full(int(d.count), getattr(d, key), np.float32) for d in drops])  # noqa: E731
+    plan = PelletPlan(times=per("time"), positions=np.concatenate(positions), sink_speeds=per("sink_speed"),
+                      bottom_seconds=per("bottom_seconds"))
+    return Food(school, TaskConfig(name="feeding").feed_reach_bl, plan=plan)
+
+
+def _step_food(food) -> np.ndarray:
+    """One step of the shot's pellets; their positions, NaN where not in the water (the recorded point set)."""
+    food.advance()
+    return food.visible()
 
 
 def _task_colors(cache, controller, task: TaskConfig):

@@ -6,6 +6,7 @@
                     direction, speed (m/s, circling), prior (.npz); the first starts at 0 s
     [[predator]]    keys = [[t, x, y, z], ...] (s, m), radius, flight_distance, alert_distance (m), loop
     [[obstacle]]    mesh (.obj, .stl, .ply, .glb; closed), position = [x, y, z] (m), scale, yaw_deg
+    [[food]]        time (s), position = [x, y, z] (m), count, spread (m), sink_speed (m/s), bottom_seconds (s)
 
 Read and checked here into ShotSettings (shot.py runs it); every error names the file, the table and the
 field, and nothing is written. Relative paths are relative to the shot file.
@@ -21,7 +22,7 @@ import numpy as np
 from .config import TASKS, CageConfig, read_toml
 from .controllers.registry import SHOT_CONTROLLERS
 from .errors import UserError
-from .shot import STARTS, ObstacleSpec, PredatorSpec, ScheduleSegment, ShotSettings
+from .shot import STARTS, FoodSpec, ObstacleSpec, PredatorSpec, ScheduleSegment, ShotSettings
 
 SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
                "preroll": (int, float), "start": str, "decision_period": int}
@@ -29,7 +30,8 @@ VOLUME_FIELDS = tuple(f.name for f in dataclasses.fields(CageConfig))
 SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior")
 PREDATOR_FIELDS = ("keys", "radius", "flight_distance", "alert_distance", "loop")
 OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg")
-SECTIONS = ("shot", "volume", "schedule", "predator", "obstacle")
+FOOD_FIELDS = ("time", "position", "count", "spread", "sink_speed", "bottom_seconds")
+SECTIONS = ("shot", "volume", "schedule", "predator", "obstacle", "food")
 
 
 def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
@@ -53,10 +55,12 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
     segments = _schedule(data.get("schedule"), where, path.parent)
     predators = _predators(data.get("predator", []), where)
     obstacles = _obstacles(data.get("obstacle", []), where, path.parent)
+    food = _food(data.get("food", []), where)
     first = segments[0]
     settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
                     direction=first.direction, target_speed=first.target_speed, prior=first.prior,
-                    schedule=tuple(segments), predators=tuple(predators), obstacles=tuple(obstacles))
+                    schedule=tuple(segments), predators=tuple(predators), obstacles=tuple(obstacles),
+                    food=tuple(food))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
         if key in shot:
             settings[key] = shot[key]
@@ -69,9 +73,11 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
         except (TypeError, ValueError, UserError) as exc:
             raise UserError(f"{where} [volume]: {exc}") from None
     try:
-        return ShotSettings(**settings)
+        result = ShotSettings(**settings)
     except (TypeError, ValueError) as exc:
         raise UserError(f"{where}: {exc}") from None
+    _check_food(result, where)
+    return result
 
 
 def _kind(kind) -> str:
@@ -195,3 +201,33 @@ def _obstacles(items, where: str, base: Path) -> list[ObstacleSpec]:
             raise UserError(f"{label} yaw_deg = {yaw!r}: give a number of degrees")
         out.append(ObstacleSpec(mesh, tuple(float(v) for v in position), scale, float(yaw)))
     return out
+
+
+def _food(items, where: str) -> list[FoodSpec]:
+    out = []
+    for label, item in _tables(items, where, "food", FOOD_FIELDS):
+        for key in ("time", "position", "count"):
+            if key not in item:
+                raise UserError(f"{label} has no {key}; a drop is time = s, position = [x, y, z] m, count = pellets")
+        position = item["position"]
+        if not (isinstance(position, list) and len(position) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in position)):
+            raise UserError(f"{label} position = {position!r}: give [x, y, z] in metres")
+        count = item["count"]
+        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+            raise UserError(f"{label} count = {count!r}: give a whole number of pellets >= 1")
+        out.append(FoodSpec(time=_number(item, "time", 0.0, label), position=tuple(float(v) for v in position),
+                            count=count, spread=_number(item, "spread", 1.0, label),
+                            sink_speed=_number(item, "sink_speed", FoodSpec.sink_speed, label),
+                            bottom_seconds=_number(item, "bottom_seconds", FoodSpec.bottom_seconds, label)))
+    return out
+
+
+def _check_food(settings: ShotSettings, where: str) -> None:
+    """The drops against the shot's volume and length (shot.check_food), each error naming its [[food]] table."""
+    if not settings.food:
+        return
+    from .config import load_species
+    from .shot import check_food
+
+    check_food(settings, load_species(settings.species), label=lambda n: f"{where} [[food]] #{n}")

@@ -45,6 +45,8 @@ import numpy as np
 from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 
+from .points import held_points
+
 if TYPE_CHECKING:
     from cbil_taichi.cache import AnimationCache
     from cbil_taichi.rigs.rig import Rig
@@ -473,8 +475,7 @@ def _food(b: _Builder, cache: "AnimationCache", nodes: list, meshes: list, mater
     taken = {"School"}
     for key in sorted(cache.extra_points):
         pts = np.asarray(cache.extra_points[key], np.float32)  # [T, M, 3]
-        present = np.all(np.isfinite(pts), axis=2)
-        filled = _hold(pts, present)
+        filled, present = held_points(pts)
         name = _identifier(key)
         while name in taken:
             name += "_points"
@@ -496,16 +497,6 @@ def _food(b: _Builder, cache: "AnimationCache", nodes: list, meshes: list, mater
             if m in sc_of:
                 animate(node, "scale", sc_of[m], "STEP")
     return roots
-
-
-def _hold(pts: np.ndarray, present: np.ndarray) -> np.ndarray:
-    """Points [T, M, 3] with absent rows holding the last present value (before the first: the first one)."""
-    t = np.arange(pts.shape[0])[:, None]
-    last = np.maximum.accumulate(np.where(present, t, -1), axis=0)  # [T, M] last present frame, or -1
-    first = np.argmax(present, axis=0)  # first present frame (0 when never present)
-    src = np.where(last >= 0, last, first[None, :])
-    out = np.take_along_axis(pts, src[:, :, None], axis=0)
-    return np.where(np.isfinite(out), out, 0.0).astype(np.float32)
 
 
 def _sphere(radius: float) -> tuple[np.ndarray, np.ndarray]:

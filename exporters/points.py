@@ -17,8 +17,9 @@ ids                 [N] i32         stable fish ids (column index into the [T, N
 body_lengths        [N] f32         body length of each fish, m (scale the rig by it)
 colors              [N, 3] f32      linear RGB display colour in [0, 1]
 phase_offsets       [N] f32         initial swim-cycle phase of each fish, rad
-extra_points/NAME   [T, M, 3] f32   optional point sets (``food`` in feeding shots), m; NaN
-                                    rows are points absent at that frame
+extra_points/NAME   [T, M, 3] f32   optional point sets (``food``: every pellet of the shot, one row
+                                    each on every frame), m; NaN rows are points hidden at that
+                                    frame (a pellet before its drop, eaten or dissolved)
 fps                 () f64          frames per second; frame k is at time k / fps s
                                     (frame 0 is the first frame after the preroll)
 species             () str          species name (the rig to attach)
@@ -37,6 +38,8 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from cbil_taichi.errors import UserError
 
 if TYPE_CHECKING:
@@ -51,3 +54,17 @@ def write_point_cache(path: str | os.PathLike, cache: "AnimationCache") -> Path:
     if not path.parent.is_dir():
         raise UserError(f"{path}: folder {path.parent} does not exist; create it first")
     return cache.save_npz(path)
+
+
+def held_points(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An extra point set [T, M, 3] as every exporter writes it, one point per row on every frame (a fixed count,
+    as Alembic-like caches need): (positions with each hidden (NaN) row held at its last shown place, before its
+    first at its first, 0 if never shown; ``shown`` [T, M] bool)."""
+    pts = np.asarray(points, np.float32)
+    shown = np.all(np.isfinite(pts), axis=2)
+    t = np.arange(pts.shape[0])[:, None]
+    last = np.maximum.accumulate(np.where(shown, t, -1), axis=0)  # [T, M] last shown frame, or -1
+    first = np.argmax(shown, axis=0)  # first shown frame (0 when never shown)
+    src = np.where(last >= 0, last, first[None, :])
+    out = np.take_along_axis(pts, src[:, :, None], axis=0)
+    return np.where(np.isfinite(out), out, 0.0).astype(np.float32), shown

@@ -3,6 +3,9 @@
 * ``.png`` (:func:`write_preview_png`): the last frame, each fish's trail over the last 2 s;
 * ``.mp4`` (:func:`write_preview_video`): every frame of the shot at its fps, H.264 (exporters/video.py),
   each fish with its trail over the last 2 s drawn under it, and a frame and time counter.
+
+Both draw the cache's extra points shown at the frame over the fish: food pellets as small brown dots,
+other point sets (predators) as dark rings.
 """
 
 import os
@@ -64,9 +67,12 @@ def write_preview_video(path: str | os.PathLike, cache, cage_half_extents: tuple
 
 
 class _Painter:
-    """Draws frame ``t`` of a cache: cage outline, trails up to ``t``, each fish as a body-length line."""
+    """Draws frame ``t`` of a cache: cage outline, trails up to ``t``, each fish as a body-length line, then the
+    extra points shown at ``t``."""
 
     PAD = 0.08
+    FOOD_BGR = (30, 80, 150)
+    POINTS_BGR = (50, 50, 50)
 
     def __init__(self, cache, cage_half_extents, cylinder: bool, trail_seconds: float, size: int,
                  bottom_y: float | None = None):
@@ -122,5 +128,13 @@ class _Painter:
             tails = np.round((pts[-1] - half_body) * 16).astype(int)
             for i in range(cache.num_agents):
                 cv2.line(canvas, tuple(tails[i]), tuple(heads[i]), self.colors[i], 3, cv2.LINE_AA, shift=4)
+            for key, points in cache.extra_points.items():
+                p = np.asarray(points[t], np.float64)
+                p = p[np.all(np.isfinite(p), axis=1)]
+                px, _ = self._to_px(p[:, ua], vsign * (p[:, va] - centre_v), half_u, half_v, x0)
+                food = key == "food"
+                for c in np.round(px * 16).astype(int):
+                    cv2.circle(canvas, tuple(c), (2 if food else 6) * 16, self.FOOD_BGR if food else self.POINTS_BGR,
+                               -1 if food else 2, cv2.LINE_AA, shift=4)
         return canvas
 

@@ -16,8 +16,9 @@ Layout of a shot written by :func:`write_school_usd` (``shot.usda``)::
                                         which Blender imports as the object's custom property ``fishId``, and
                                         ``primvars:velocity``, see Velocities)
       /Looks/tuna                       Material: UsdPreviewSurface reading displayColor (exporters/usd_material.py)
-      /food                             Points, one per ``cache.extra_points`` entry (time-sampled, NaN rows
-                                        skipped; ``ids`` and ``velocities`` per frame)
+      /food                             Points, one per ``cache.extra_points`` entry: every row on every frame
+                                        (a fixed point count), a NaN row hidden by width 0; ``ids`` the rows,
+                                        ``velocities`` per frame
 
 and of the rig asset (:func:`write_rig_asset`, ``shot_tuna_rig.usda``)::
 
@@ -60,6 +61,7 @@ from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 from cbil_taichi.rigs.skinning import quat_to_matrix
 
+from .points import held_points
 from .usd_material import LOOKS_NAME, bind_material, define_fish_material, rig_vertex_colors
 
 if TYPE_CHECKING:  # the rig modules are only needed for type hints; the exporter reads plain attributes
@@ -141,8 +143,10 @@ def write_school_usd(
     ``colors`` (``primvars:displayColor``). ``skel_anim`` is the rigs' SkeletalAnimation: ``translations``
     [T, N, J, 3], ``rotations`` [T, N, J, 4] (w, x, y, z, local joint rotations), ``scales`` [T, N, J, 3].
     Frame ``t`` is time code ``t``; the stage's timeCodesPerSecond and framesPerSecond are ``cache.fps``.
-    Each ``cache.extra_points`` entry ([T, M, 3], NaN rows absent) becomes a ``UsdGeom.Points`` under the
-    scope's root prim with constant width ``point_width`` (metres) and per-frame ``ids`` (row indices).
+    Each ``cache.extra_points`` entry ([T, M, 3], NaN rows hidden) becomes a ``UsdGeom.Points`` under the
+    scope's root prim with all M points on every frame (``ids`` the row indices) and width ``point_width``
+    (metres): constant when no row is ever hidden, else per point and frame, 0 while a row is hidden (held where
+    it was last shown, with zero velocity).
     The rig asset is ``rig_file_name`` or :func:`rig_asset_name`; the shot references it as ``./<name>``.
     Both files are written to temporary names and renamed at the end (rig first, then shot): an error
     before the renames leaves no file behind and any previous shot and rig untouched.
@@ -526,19 +530,23 @@ def _define_extra_points(layer: Sdf.Layer, root_path: Sdf.Path, scope: Sdf.Path,
         taken.add(name)
         prim = _prim(layer.GetPrimAtPath(root_path), name, "Points")
         pts_attr = _attr(prim, "points", Sdf.ValueTypeNames.Point3fArray)
-        ids_attr = _attr(prim, "ids", Sdf.ValueTypeNames.Int64Array)
+        pts = np.asarray(extra_points[key], np.float32)
+        ids = Vt.Int64Array.FromNumpy(np.arange(pts.shape[1] if pts.ndim == 3 else 0, dtype=np.int64))
+        ids_attr = _attr(prim, "ids", Sdf.ValueTypeNames.Int64Array, ids)
         ext_attr = _attr(prim, "extent", Sdf.ValueTypeNames.Float3Array)
         vel_attr = _attr(prim, "velocities", Sdf.ValueTypeNames.Vector3fArray)
-        _attr(prim, "widths", Sdf.ValueTypeNames.FloatArray, Vt.FloatArray([float(point_width)]),
-              interpolation="constant")
-        specs.append((np.asarray(extra_points[key], np.float32), pts_attr.path, ids_attr.path,
-                      ext_attr.path, vel_attr.path))
+        if np.isfinite(pts).all():
+            widths_attr = _attr(prim, "widths", Sdf.ValueTypeNames.FloatArray, Vt.FloatArray([float(point_width)]),
+                                interpolation="constant")
+        else:  # hidden rows: a width per point and frame
+            widths_attr = _attr(prim, "widths", Sdf.ValueTypeNames.FloatArray, interpolation="vertex")
+        specs.append((pts, pts_attr.path, ids_attr.path, ext_attr.path, vel_attr.path, widths_attr.path))
     return specs
 
 
 def _author_extra_points(set_sample, specs: list, times: list[float], point_width: float, fps: float) -> None:
-    for pts, p_pts, p_ids, p_ext, p_vel in specs:
-        _author_points(set_sample, pts, times, point_width, p_pts, p_ids, p_ext, p_vel, fps)
+    for pts, p_pts, _, p_ext, p_vel, p_widths in specs:
+        _author_points(set_sample, pts, times, point_width, p_pts, p_ext, p_vel, p_widths, fps)
 
 
 def finite_difference_velocities(positions: np.ndarray, fps: float) -> np.ndarray:
@@ -561,27 +569,26 @@ def finite_difference_velocities(positions: np.ndarray, fps: float) -> np.ndarra
 
 
 def _author_points(set_sample, pts: np.ndarray, times: list[float], width: float,
-                   p_pts: Sdf.Path, p_ids: Sdf.Path, p_ext: Sdf.Path, p_vel: Sdf.Path, fps: float) -> None:
-    """Time-sample one extra point set [T, M, 3]: rows with any NaN are absent at that frame."""
+                   p_pts: Sdf.Path, p_ext: Sdf.Path, p_vel: Sdf.Path, p_widths: Sdf.Path, fps: float) -> None:
+    """Time-sample one extra point set [T, M, 3]: every row on every frame; rows with any NaN are hidden (width 0,
+    held in place, zero velocity)."""
     if pts.ndim != 3 or pts.shape[0] != len(times) or pts.shape[2] != 3:
         raise ValueError(f"extra_points entry has shape {pts.shape}, expected ({len(times)}, M, 3)")
-    present = np.all(np.isfinite(pts), axis=2)  # [T, M]
-    masked = np.where(present[..., None], pts, np.nan)
-    vel = finite_difference_velocities(masked, fps)  # rows are point ids: a row is the same pellet over time
+    held, shown = held_points(pts)
+    vel = finite_difference_velocities(np.where(shown[..., None], pts, np.nan), fps)  # rows: the same pellet
     half = np.float32(width / 2)
-    if present.any():
-        all_pts = pts[present]
-        union = np.stack([all_pts.min(axis=0) - half, all_pts.max(axis=0) + half])
-    else:
-        union = np.zeros((2, 3), np.float32)
+    union = np.zeros((2, 3), np.float32)  # the extent of a frame with every row hidden: all rows shown ever
+    if shown.any():
+        union = np.stack([pts[shown].min(axis=0) - half, pts[shown].max(axis=0) + half])
+    hidden = not shown.all()
     for t, time in enumerate(times):
-        rows = np.flatnonzero(present[t])
-        frame = np.ascontiguousarray(pts[t, rows])
-        set_sample(p_pts, time, Vt.Vec3fArray.FromNumpy(frame.reshape(-1, 3)))
-        set_sample(p_ids, time, Vt.Int64Array.FromNumpy(rows.astype(np.int64)))
-        set_sample(p_vel, time, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(vel[t, rows]).reshape(-1, 3)))
-        ext = np.stack([frame.min(axis=0) - half, frame.max(axis=0) + half]) if len(rows) else union
+        set_sample(p_pts, time, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(held[t]).reshape(-1, 3)))
+        set_sample(p_vel, time, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(vel[t]).reshape(-1, 3)))
+        frame = pts[t, shown[t]]
+        ext = np.stack([frame.min(axis=0) - half, frame.max(axis=0) + half]) if len(frame) else union
         set_sample(p_ext, time, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(ext, np.float32)))
+        if hidden:
+            set_sample(p_widths, time, Vt.FloatArray.FromNumpy(np.where(shown[t], np.float32(width), np.float32(0))))
 
 
 def _species_material(layer: Sdf.Layer, root_path: Sdf.Path, scope: Sdf.Path, species: str,

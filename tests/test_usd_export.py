@@ -260,8 +260,9 @@ def test_per_fish_velocity_primvar_and_food_velocities(exported, shot_inputs):
     food = UsdGeom.Points(stage.GetPrimAtPath("/World/food"))
     assert food.GetVelocitiesAttr().GetTimeSamples() == list(range(NUM_FRAMES))
     v = np.asarray(food.GetVelocitiesAttr().Get(NUM_FRAMES - 1))
-    assert v.shape == (2, 3)  # the eaten pellet has no velocity either
-    np.testing.assert_allclose(v[:, 1], -FPS / (NUM_FRAMES - 1), rtol=1e-3)
+    assert v.shape == (3, 3)
+    np.testing.assert_allclose(v[:2, 1], -FPS / (NUM_FRAMES - 1), rtol=1e-3)
+    assert not v[2].any()  # the eaten pellet stands still
 
 
 def test_finite_difference_velocities_skip_absent_points():
@@ -309,21 +310,25 @@ def test_only_what_changes_is_sampled(exported, shot_inputs):
         assert len(root.GetPrim().GetAttribute(name).GetTimeSamples()) == NUM_FRAMES
 
 
-def test_extra_points(exported, shot_inputs):
+def test_extra_points_keep_their_count_and_hide_eaten_pellets(exported, shot_inputs):
     cache = shot_inputs[0]
     stage = exported[2]
     food = UsdGeom.Points(stage.GetPrimAtPath("/World/food"))
     assert food
     assert food.GetPointsAttr().GetTimeSamples() == list(range(NUM_FRAMES))
     src = cache.extra_points["food"]
-    for t in (0, NUM_FRAMES - 1):
+    eaten = NUM_FRAMES // 2  # the third pellet's first hidden frame
+    assert food.GetWidthsInterpolation() == UsdGeom.Tokens.vertex
+    assert list(food.GetIdsAttr().Get()) == [0, 1, 2]
+    for t in range(NUM_FRAMES):
+        points, widths = np.asarray(food.GetPointsAttr().Get(t)), np.asarray(food.GetWidthsAttr().Get(t))
+        assert len(points) == len(widths) == 3  # a fixed point count, as caches need
         present = np.all(np.isfinite(src[t]), axis=1)
-        np.testing.assert_allclose(np.asarray(food.GetPointsAttr().Get(t)), src[t][present])
-        assert list(food.GetIdsAttr().Get(t)) == list(np.flatnonzero(present))
+        np.testing.assert_allclose(points[present], src[t][present])
+        np.testing.assert_array_equal(widths, np.where(np.arange(3) == 2, 0.02 * (t < eaten), 0.02).astype(np.float32))
         lo, hi = np.asarray(food.GetExtentAttr().Get(t))
         assert np.all(lo <= src[t][present].min(axis=0)) and np.all(hi >= src[t][present].max(axis=0))
-    assert len(food.GetPointsAttr().Get(NUM_FRAMES - 1)) == 2
-    assert food.GetWidthsInterpolation() == UsdGeom.Tokens.constant
+    np.testing.assert_allclose(food.GetPointsAttr().Get(NUM_FRAMES - 1)[2], src[eaten - 1, 2])  # held where eaten
 
 
 @pytest.mark.parametrize("ext", [".usda", ".usdc", ".usd"])

@@ -170,8 +170,10 @@ def test_food_points_have_velocities(shot, inputs):
     src = cache.extra_points["food"]
     for t in (0, NUM_FRAMES - 1):
         v = np.asarray(food.GetVelocitiesAttr().Get(t))
-        assert v.shape == (int(np.all(np.isfinite(src[t]), axis=1).sum()), 3)
-        np.testing.assert_allclose(v[:, 1], -FPS / (NUM_FRAMES - 1), rtol=1e-3)  # sinking 1 m over the shot
+        shown = np.all(np.isfinite(src[t]), axis=1)
+        assert v.shape == (src.shape[1], 3)  # every pellet on every frame
+        np.testing.assert_allclose(v[shown, 1], -FPS / (NUM_FRAMES - 1), rtol=1e-3)  # sinking 1 m over the shot
+        assert not v[~shown].any()
 
 
 @pytest.mark.parametrize("ext", [".usda", ".usdc"])

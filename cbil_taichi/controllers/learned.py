@@ -46,12 +46,14 @@ class LearnedController(Controller):
     still adds to its base controller's action of this step. The first ``act`` after ``bind``
     decides for every agent. The shipped priors were trained with k = 1 (docs/benchmarks.md
     gives what a larger k costs them); k = 1 gives the exact per-step actions.
+
+    ``food``: a shot's dropped pellets (sim/food.py ``Food``) for the task state to steer by, in place of its own.
     """
 
     name = "learned"
 
     def __init__(self, prior, task: TaskConfig, seed: int = 0, precision: str = "auto",
-                 decision_period: int = 1):
+                 decision_period: int = 1, food=None):
         if prior.metadata["task"] != task.name:
             raise UserError(f"motion prior {prior.path.name} was trained for task '{prior.metadata['task']}', "
                             f"not '{task.name}'; pass a {task.name} prior")
@@ -65,11 +67,12 @@ class LearnedController(Controller):
                 or decision_period < 1:
             raise UserError(f"decision_period {decision_period!r} must be a whole number of steps >= 1")
         self.decision_period = int(decision_period)
+        self.food = food
 
     def bind(self, school) -> None:
         super().bind(school)
         self.prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, school.species.name)
-        self.tasks = TaskState(school, self.task)
+        self.tasks = TaskState(school, self.task, food=self.food)
         self.tasks.reset(np.random.default_rng(self.seed))
         self.observer = Observer(school, self.tasks, self.prior.obs_version)
         trained_scale = self.prior.metadata.get("obs_wall_scale")

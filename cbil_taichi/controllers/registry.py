@@ -90,20 +90,21 @@ def rule_controller(name: str, task_state=None, overrides: dict | None = None, l
 
 class WithTaskState(Controller):
     """A task-steered rule controller bound to a fresh ``TaskState`` of the school it drives (a
-    shot's goals: the circling direction, food, ranks), reset with ``seed``."""
+    shot's goals: the circling direction, food, ranks), reset with ``seed``; ``food``: a shot's dropped
+    pellets (sim/food.py) in place of the task state's own."""
 
     def __init__(self, task: TaskConfig, name: str = "rules", overrides: dict | None = None,
-                 length_scale: float = 1.0, seed: int = 0):
+                 length_scale: float = 1.0, seed: int = 0, food=None):
         rule_params(name, overrides, length_scale)  # a bad name or field fails before binding
-        self.task, self.rule, self.overrides, self.length_scale, self.seed = (
-            task, name, overrides, length_scale, seed)
+        self.task, self.rule, self.overrides, self.length_scale, self.seed, self.food = (
+            task, name, overrides, length_scale, seed, food)
         self.name = name
 
     def bind(self, school) -> None:
         from ..sim.tasks import TaskState
 
         super().bind(school)
-        self.tasks = TaskState(school, self.task)
+        self.tasks = TaskState(school, self.task, food=self.food)
         self.tasks.reset(np.random.default_rng(self.seed))
         self.inner = rule_controller(self.rule, self.tasks, self.overrides, self.length_scale, self.seed)
         self.inner.bind(school)
@@ -117,10 +118,11 @@ class WithTaskState(Controller):
 
 
 def shot_controller(kind: str, task: TaskConfig, *, prior=None, seed: int = 0, length_scale: float = 1.0,
-                    precision: str = "auto", decision_period: int = 1) -> Controller:
+                    precision: str = "auto", decision_period: int = 1, food=None) -> Controller:
     """The controller of a shot: 'learned' (``prior`` on the task, deciding for 1/``decision_period``
     of the agents each step), 'boids', or 'rules' (the circling rule for circling, with the task's
-    direction and speed v*; the goal rules otherwise)."""
+    direction and speed v*; the goal rules otherwise). ``food``: the shot's dropped pellets (sim/food.py
+    ``Food``), which the task-steered controllers follow in place of food of their own."""
     if kind not in SHOT_CONTROLLERS:
         raise UserError(f"unknown controller '{kind}'; choose one of {', '.join(SHOT_CONTROLLERS)}")
     if kind == "learned":
@@ -128,11 +130,12 @@ def shot_controller(kind: str, task: TaskConfig, *, prior=None, seed: int = 0, l
 
         if prior is None:
             raise ValueError("a learned controller needs a loaded prior")
-        return LearnedController(prior, task, seed=seed, precision=precision, decision_period=decision_period)
+        return LearnedController(prior, task, seed=seed, precision=precision, decision_period=decision_period,
+                                 food=food)
     if kind == "boids":
         return rule_controller("boids", length_scale=length_scale)
     if task.name == "circling":
         return rule_controller("circling", overrides={"direction": task.direction,
                                                       "target_speed": task.min_target_speed},
                                length_scale=length_scale)
-    return WithTaskState(task, "rules", length_scale=length_scale, seed=seed)
+    return WithTaskState(task, "rules", length_scale=length_scale, seed=seed, food=food)

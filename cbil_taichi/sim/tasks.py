@@ -24,25 +24,21 @@ import numpy as np
 import taichi as ti
 
 from ..config import TaskConfig
+from .food import Food
 
 TASK_IDS = {"circling": 0, "alignment": 1, "aggregation": 2, "cohesion": 3, "chasing": 4, "feeding": 5, "none": 6}
-
-
-@ti.func
-def _hash01(a: ti.u32, b: ti.u32, c: ti.u32) -> ti.f32:
-    """Deterministic uniform number in [0, 1) from three integers (PCG-style mixing)."""
-    h = a * ti.u32(747796405) + b * ti.u32(2891336453) + c * ti.u32(277803737) + ti.u32(12345)
-    h = ((h >> ((h >> ti.u32(28)) + ti.u32(4))) ^ h) * ti.u32(277803737)
-    h = (h >> ti.u32(22)) ^ h
-    return ti.cast(h >> ti.u32(8), ti.f32) / 16777216.0
 
 
 @ti.data_oriented
 class TaskState:
     """Per-environment task state (circling direction and v*, ranks, food) and the goal / task
-    reward functions that observations and rewards share."""
+    reward functions that observations and rewards share.
 
-    def __init__(self, school, task: TaskConfig):
+    ``food``: a shot's dropped pellets (sim/food.py ``Food``) shared by every controller of the shot, which the
+    shot steps and resets itself; by default the task state owns ``task.food_per_env`` respawning pellets per
+    environment."""
+
+    def __init__(self, school, task: TaskConfig, food: Food | None = None):
         self.school = school
         self.task = task
         self.task_id = TASK_IDS[task.name]
@@ -50,18 +46,12 @@ class TaskState:
         self.direction_sign = ti.field(ti.f32, e)   # +1 clockwise, -1 counterclockwise
         self.target_speed = ti.field(ti.f32, e)
         self.rank = ti.field(ti.i32, m)             # 1 dominant, 0 subordinate
-        self.num_food = task.food_per_env
-        self.food_pos = ti.Vector.field(3, ti.f32, e * self.num_food)
-        self.fed = ti.field(ti.i32, m)
-        self.food_eaten = ti.field(ti.i32, e * self.num_food)
-        self.food_epoch = ti.field(ti.i32, ())
+        self.owns_food = food is None
+        self.food = Food(school, task.feed_reach_bl, task.food_per_env) if food is None else food
+        self.num_food = self.food.per_env
+        self.food_pos, self.food_eaten, self.fed = self.food.pos, self.food.eaten, self.food.fed
         self.radius = float(task.radius or school.neighbour_radius)
         self.v_max = float(school.max_speed)
-        # food keeps 1 m from the walls, or a quarter of the cage's smallest extent in a small tank
-        lo, hi = (np.asarray(b, np.float64) for b in school.cage.bounds)
-        self.food_margin = float(min(1.0, 0.25 * float(np.min(hi - lo))))
-        self.food_lo = [float(v) + self.food_margin for v in lo]
-        self.food_hi = [float(v) - self.food_margin for v in hi]
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator, envs: np.ndarray | None = None) -> None:
@@ -71,7 +61,8 @@ class TaskState:
         sign = self.direction_sign.to_numpy()
         speed = self.target_speed.to_numpy()
         rank = self.rank.to_numpy()
-        food = self.food_pos.to_numpy().reshape(school.num_envs, self.num_food, 3)
+        respawned = self.owns_food and self.food.respawn
+        food = self.food_pos.to_numpy().reshape(school.num_envs, self.num_food, 3) if respawned else None
         n = school.agents_per_env
         for e in e_all:
             if task.direction == "both":
@@ -82,22 +73,15 @@ class TaskState:
             dominant = rng.permutation(n)[: int(round(task.dominant_fraction * n))]
             rank[e * n:(e + 1) * n] = 0
             rank[e * n + dominant] = 1
-            food[e] = self.random_points(rng, self.num_food)
+            if respawned:  # drawn here, in each environment's turn, as the random stream always has been
+                food[e] = self.food.random_points(rng, self.num_food)
         self.direction_sign.from_numpy(sign.astype(np.float32))
         self.target_speed.from_numpy(speed.astype(np.float32))
         self.rank.from_numpy(rank.astype(np.int32))
-        self.food_pos.from_numpy(food.reshape(-1, 3).astype(np.float32))
-
-    def random_points(self, rng: np.random.Generator, count: int) -> np.ndarray:
-        """Uniform points inside the cage, ``food_margin`` (1 m, less in a small tank) from every wall."""
-        cage = self.school.cage
-        m = self.food_margin
-        pts = []
-        while len(pts) < count:
-            p = rng.uniform(*(np.asarray(b) + s for b, s in zip(cage.bounds, (m, -m))))
-            if cage.inside_horizontal(p, m):
-                pts.append(p)
-        return np.asarray(pts, np.float32)
+        if respawned:
+            self.food.place(food.reshape(-1, 3))
+        elif self.owns_food:
+            self.food.reset()
 
     # ------------------------------------------------------------------ goals
     @ti.func
@@ -148,16 +132,8 @@ class TaskState:
 
     @ti.func
     def nearest_food(self, i):
-        s = self.school
-        e = i // s.agents_per_env
-        best = 1e30
-        idx = e * self.num_food
-        for f in range(self.num_food):
-            d2 = (self.food_pos[e * self.num_food + f] - s.pos[i]).norm_sqr()
-            if d2 < best:
-                best = d2
-                idx = e * self.num_food + f
-        return idx
+        """The live pellet nearest to agent i, or -1 when none is in the water."""
+        return self.food.nearest(i)
 
     @ti.func
     def goal(self, i):
@@ -190,10 +166,12 @@ class TaskState:
             aux = 1.0 if self.rank[i] == 1 else -1.0
         elif ti.static(self.task_id == 5):
             f = self.nearest_food(i)
-            v = self.food_pos[f] - s.pos[i]
-            dist = v.norm()
-            g = v / ti.max(dist, 2.0)
-            aux = ti.min(dist / 10.0, 1.0)
+            aux = 1.0  # no food in the water: no goal, as far as it can be
+            if f >= 0:
+                v = self.food_pos[f] - s.pos[i]
+                dist = v.norm()
+                g = v / ti.max(dist, 2.0)
+                aux = ti.min(dist / 10.0, 1.0)
         return g, aux
 
     # ------------------------------------------------------------------ task reward
@@ -247,34 +225,6 @@ class TaskState:
 
     @ti.func
     def feed(self):
-        """Feeding: mark agents whose mouth reaches food and respawn eaten food (deterministic)."""
-        s = self.school
-        for f in self.food_eaten:
-            self.food_eaten[f] = 0
-        for i in s.pos:
-            self.fed[i] = 0
-            f = self.nearest_food(i)
-            mouth = s.pos[i] + 0.5 * s.body_length[i] * s.fwd[i]
-            if (self.food_pos[f] - mouth).norm() < self.task.feed_reach_bl * s.body_length[i]:
-                self.fed[i] = 1
-                self.food_eaten[f] = 1
-        epoch = self.food_epoch[None]
-        lo = ti.Vector(self.food_lo)
-        hi = ti.Vector(self.food_hi)
-        for f in self.food_eaten:
-            if self.food_eaten[f] == 1:
-                p = ti.Vector([0.0, 0.0, 0.0])
-                for tries in range(16):  # rejection sampling inside a cylinder
-                    for c in ti.static(range(3)):
-                        u = _hash01(ti.cast(f, ti.u32), ti.cast(epoch, ti.u32), ti.cast(tries * 3 + c, ti.u32))
-                        p[c] = lo[c] + u * (hi[c] - lo[c])
-                    inside = 1
-                    if ti.static(s.cage.is_cylinder):
-                        r2 = p[0] ** 2 + p[2] ** 2
-                        inside = r2 <= (s.cage.radius - self.food_margin) ** 2
-                        if ti.static(s.cage.is_ring):
-                            inside = inside and r2 >= (s.cage.inner_radius + self.food_margin) ** 2
-                    if inside:
-                        break
-                self.food_pos[f] = p
-        self.food_epoch[None] = epoch + 1
+        """Feeding: mark agents whose mouth reaches food and eat it (sim/food.py ``Food.step``: respawned
+        food reappears elsewhere, deterministically)."""
+        self.food.step()
