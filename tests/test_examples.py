@@ -39,7 +39,9 @@ def test_feeding_exports_food_points(tmp_path):
     food = [p for p in stage.Traverse() if p.IsA(UsdGeom.Points)]
     assert len(food) == 1
     points = UsdGeom.Points(food[0]).GetPointsAttr()
-    assert points.GetNumTimeSamples() == 30 and len(points.Get(0)) == 4
+    # one drop of 12 pellets at the surface at 0 s (a feeding shot's default drops, every 2 s)
+    assert points.GetNumTimeSamples() == 30 and {len(points.Get(t)) for t in range(30)} == {12}
+    assert all(np.asarray(points.Get(0))[:, 1] == 0.0)
 
 
 def test_chasing_colours_dominant_red_and_subordinates_yellow(tmp_path):

@@ -75,6 +75,27 @@ BAD = {
     "bad volume": (SHOT.format(second="alignment", extra="") + "\n[volume]\nshape = \"sphere\"\n", "[volume]"),
     "missing prior": (SHOT.format(second="alignment", extra="prior = \"nope.npz\""), "nope.npz does not exist"),
 }
+DROP = "\n[[food]]\ntime = 1\nposition = [0, 0, 0]\ncount = 10\n"
+BAD.update({  # [[food]] drops (the shot lasts 4 s in a 12 m x 9 m cylinder)
+    "food unknown field": (SHOT.format(second="alignment", extra="") + DROP + "colour = 1\n",
+                           "[[food]] #1: unknown field 'colour'"),
+    "food after the shot": (SHOT.format(second="alignment", extra="") + DROP.replace("time = 1", "time = 9"),
+                            "[[food]] #1 time = 9: give seconds from 0 to the shot's 4"),
+    "food before the shot": (SHOT.format(second="alignment", extra="") + DROP.replace("time = 1", "time = -1"),
+                             "[[food]] #1 time = -1: give a number >= 0"),
+    "no pellets": (SHOT.format(second="alignment", extra="") + DROP + DROP.replace("count = 10", "count = 0"),
+                   "[[food]] #2 count = 0: give a whole number of pellets >= 1"),
+    "food above the water": (SHOT.format(second="alignment", extra="") + DROP.replace("[0, 0, 0]", "[0, 2, 0]"),
+                             "[[food]] #1 position = [0.0, 2.0, 0.0]: outside the volume"),
+    "food outside the walls": (SHOT.format(second="alignment", extra="") + DROP.replace("[0, 0, 0]", "[7, -1, 0]"),
+                               "[[food]] #1 position = [7.0, -1.0, 0.0]: outside the volume"),
+    "food with no count": (SHOT.format(second="alignment", extra="") + DROP.replace("count = 10\n", ""),
+                           "[[food]] #1 has no count"),
+    "too many pellets": (SHOT.format(second="alignment", extra="") + DROP.replace("count = 10", "count = 20001"),
+                         "more than 20,000"),
+    "food for birds": (SHOT.format(second="alignment", extra="").replace('"tuna"', '"starling"') + DROP,
+                       "starling is a bird"),
+})
 
 
 @pytest.mark.parametrize("case", list(BAD))
