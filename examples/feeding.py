@@ -1,6 +1,11 @@
-"""Tuna feeding on food items scattered in the cage; the food is exported to USD as Points.
+"""Tuna feeding on pellets dropped on the surface and sinking; the pellets are exported to USD as Points.
 
-    python examples/feeding.py --out feeding.usda [--fish 60] [--seconds 10] [--seed 0]
+    python examples/feeding.py --out feeding.usda [--fish 60] [--seconds 10] [--seed 0] [--controller rules]
+
+The feeding prior steers the school (it eats more pellets per minute than the feeding rules: docs/shots.md);
+12 pellets are dropped every 2 s at a point drawn from the seed, sink at 0.1 m/s and are eaten when a fish's
+mouth reaches them. Every pellet is a point on every frame, zero width before its drop and once eaten.
+A shot file sets its own drops: examples/shots/feeding_frenzy.toml.
 """
 
 import sys

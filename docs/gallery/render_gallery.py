@@ -1,10 +1,13 @@
 """Regenerate the README gallery in docs/gallery/: one frame of each fish gallery example (the shot's
-``--preview``) and a line-up of the built-in fish species' rigs, side and top views, mid tail beat.
+``--preview``), a frame of each gallery shot file and a line-up of the built-in fish species' rigs, side and
+top views, mid tail beat.
 
     python docs/gallery/render_gallery.py [--skip-shots]
 
 The shots run with the examples' defaults (shark_circle: 30 sharks, angelfish_alignment: 50,
-sardine_aggregation: 500 on the learned prior; 10 s each) and write their USD to a temporary folder.
+sardine_aggregation: 500 on the learned prior; 10 s each) and write their USD to a temporary folder. The shot
+files (examples/shots/feeding_frenzy.toml) are drawn at the frame SHOT_FILES names, where the pellets are in the
+water, by the same preview painter.
 """
 
 import argparse
@@ -19,6 +22,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 SHOTS = ("shark_circle", "angelfish_alignment", "sardine_aggregation")
+SHOT_FILES = {"feeding_frenzy": 11.0}
+"""Shot files of examples/shots/ and the time (s) of the frame drawn: the feeding frenzy after its third drop."""
 PREVIEW_WIDTH = 720
 """The previews are 960 x 480; scaled to this width they stay a few tens of kB."""
 
@@ -31,13 +36,43 @@ def render_shots() -> list[Path]:
             png = Path(tmp) / f"{name}.png"
             subprocess.run([sys.executable, str(ROOT / "examples" / f"{name}.py"), "--out", str(Path(tmp) / f"{name}.usdc"),
                             "--preview", str(png)], check=True)
-            img = cv2.imread(str(png))
-            h, w = img.shape[:2]
-            img = cv2.resize(img, (PREVIEW_WIDTH, round(h * PREVIEW_WIDTH / w)), interpolation=cv2.INTER_AREA)
-            out = HERE / f"{name}.png"
-            cv2.imwrite(str(out), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-            written.append(out)
+            written.append(_shrink(png, HERE / f"{name}.png"))
     return written
+
+
+def render_shot_files() -> list[Path]:
+    """Each shot file of SHOT_FILES simulated (nothing written but the picture) and drawn at its frame."""
+    import dataclasses
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.exporters.preview import write_preview_png
+    from cbil_taichi.shot import shot_cage, simulate_shot
+    from cbil_taichi.shotfile import load_shot_file
+
+    written = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, at in SHOT_FILES.items():
+            settings = load_shot_file(ROOT / "examples" / "shots" / f"{name}.toml", Path(tmp) / f"{name}.npz")
+            cache, _ = simulate_shot(settings)
+            k = min(int(round(at * cache.fps)), cache.num_frames - 1) + 1
+            cut = dataclasses.replace(cache, positions=cache.positions[:k], orientations=cache.orientations[:k],
+                                      speeds=cache.speeds[:k], turn_rates=cache.turn_rates[:k],
+                                      extra_points={key: v[:k] for key, v in cache.extra_points.items()})
+            species = load_species(settings.species)
+            cage = shot_cage(settings, species)
+            png = Path(tmp) / f"{name}.png"
+            write_preview_png(png, cut, cage.half_extents, cage.shape == "cylinder", bottom_y=cage.bounds_y(species.kind)[0])
+            written.append(_shrink(png, HERE / f"{name}.png"))
+    return written
+
+
+def _shrink(png: Path, out: Path) -> Path:
+    """``png`` scaled to PREVIEW_WIDTH and written to ``out``."""
+    img = cv2.imread(str(png))
+    h, w = img.shape[:2]
+    img = cv2.resize(img, (PREVIEW_WIDTH, round(h * PREVIEW_WIDTH / w)), interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(out), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    return out
 
 
 def _srgb(linear) -> np.ndarray:
@@ -105,7 +140,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-shots", action="store_true", help="only redraw the species line-up")
     args = parser.parse_args()
-    written = [render_lineup()] + ([] if args.skip_shots else render_shots())
+    written = [render_lineup()] + ([] if args.skip_shots else render_shots() + render_shot_files())
     for path in written:
         print(f"wrote {path} ({path.stat().st_size / 1000:.0f} kB)")
     return 0
