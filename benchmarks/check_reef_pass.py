@@ -40,8 +40,6 @@ def run(settings, controller=None, respond: bool = True):
 
 
 def checks(settings, cache) -> dict:
-    import trimesh
-
     from cbil_taichi.behaviour.paths import Path as PolylinePath
     from cbil_taichi.config import load_species
     from cbil_taichi.behaviour.checks import (body_points, circling_fraction, predator_statistics,
@@ -72,15 +70,17 @@ def checks(settings, cache) -> dict:
                 "pass": smooth["turning"][2] <= 1.5 and smooth["speed"][2] <= 1.5}
     if settings.obstacles:
         species = load_species(settings.species)
-        grid, _ = obstacle_grid(settings, shot_cage(settings, species), species)
+        obstacles, _ = obstacle_grid(settings, shot_cage(settings, species), species)
         points = body_points(pos, cache.orientations, cache.body_lengths)
-        inside_grid = int((grid.distance(points.reshape(-1, 3)) <= 0.0).sum())
+        inside_grid = sum(int((obstacles.distance(points[k].reshape(-1, 3), t[k]) <= 0.0).sum())
+                          for k in range(len(points)))
         sample = np.random.default_rng(0).choice(len(points), min(12, len(points)), replace=False)
         inside_mesh = 0
         for spec in settings.obstacles:
-            mesh = trimesh.load(spec.path, force="mesh")
-            mesh.apply_transform(spec.transform())
-            inside_mesh += int(mesh.contains(points[sample].reshape(-1, 3)).sum())
+            for mesh, motion in (spec.parts() if hasattr(spec, "parts") else []):  # floor planes have no mesh
+                for k in sample:
+                    placed = mesh if motion is None else mesh.copy().apply_transform(motion.matrix(t[k]))
+                    inside_mesh += int(placed.contains(points[k].reshape(-1, 3)).sum())
         out["obstacles"] = {"points_inside_grid": inside_grid, "points_inside_mesh_sample": inside_mesh,
                             "pass": inside_grid == 0 and inside_mesh == 0}
     for i, p in enumerate(settings.predators):

@@ -13,6 +13,7 @@
                     or floor = y (m) and normal (a floor plane)
     [obstacles]     usd = "set.usda" (every Mesh of an artist's set), prims = ["/World/rocks", ...]
     [path] usd, [[predator]] usd = "set.usda:/World/shark": the path's curve, the predator's keys from a USD set
+    [[food]]        time (s), position = [x, y, z] (m), count, spread (m), sink_speed (m/s), bottom_seconds (s)
 
 Read and checked here into ShotSettings (shot.py runs it); every error names the file, the table and the
 field, and nothing is written. Relative paths are relative to the shot file.
@@ -28,8 +29,8 @@ import numpy as np
 from .config import TASKS, CageConfig, read_toml
 from .controllers.registry import SHOT_CONTROLLERS
 from .errors import UserError
-from .shot import (STARTS, FloorSpec, ObstacleSpec, PathSpec, PredatorSpec, ScheduleSegment, SetObstacleSpec,
-                   ShotSettings)
+from .shot import (STARTS, FloorSpec, FoodSpec, ObstacleSpec, PathSpec, PredatorSpec, ScheduleSegment,
+                   SetObstacleSpec, ShotSettings)
 
 SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
                "preroll": (int, float), "start": str, "decision_period": int}
@@ -40,7 +41,8 @@ PATH_FIELDS = ("name", "points", "usd", "closed", "speed", "width", "follow")
 PREDATOR_FIELDS = ("keys", "usd", "radius", "flight_distance", "alert_distance", "loop")
 OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg", "keys", "loop", "usd", "floor", "normal")
 SET_OBSTACLE_FIELDS = ("usd", "prims")
-SECTIONS = ("shot", "volume", "schedule", "path", "predator", "obstacle", "obstacles")
+FOOD_FIELDS = ("time", "position", "count", "spread", "sink_speed", "bottom_seconds")
+SECTIONS = ("shot", "volume", "schedule", "path", "predator", "obstacle", "obstacles", "food")
 
 
 def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
@@ -66,11 +68,12 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
     predators = _predators(data.get("predator", []), where, path.parent)
     obstacles = _set_obstacles(_table(data, "obstacles", where), where, path.parent) \
         + _obstacles(data.get("obstacle", []), where, path.parent)
+    food = _food(data.get("food", []), where)
     first = segments[0]
     settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
                     direction=first.direction, target_speed=first.target_speed, prior=first.prior,
                     schedule=tuple(segments), paths=tuple(paths), predators=tuple(predators),
-                    obstacles=tuple(obstacles), sets=_sets_used(paths, predators, obstacles))
+                    obstacles=tuple(obstacles), sets=_sets_used(paths, predators, obstacles), food=tuple(food))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
         if key in shot:
             settings[key] = shot[key]
@@ -83,9 +86,11 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
         except (TypeError, ValueError, UserError) as exc:
             raise UserError(f"{where} [volume]: {exc}") from None
     try:
-        return ShotSettings(**settings)
+        result = ShotSettings(**settings)
     except (TypeError, ValueError) as exc:
         raise UserError(f"{where}: {exc}") from None
+    _check_food(result, where)
+    return result
 
 
 def _kind(kind) -> str:
@@ -400,3 +405,33 @@ def _floor(item: dict, label: str) -> FloorSpec:
             or not np.all(np.isfinite(normal)) or normal[1] <= 0:
         raise UserError(f"{label} normal = {normal!r}: give [x, y, z] pointing up into the water (y > 0)")
     return FloorSpec(float(height), tuple(float(v) for v in normal))
+
+
+def _food(items, where: str) -> list[FoodSpec]:
+    out = []
+    for label, item in _tables(items, where, "food", FOOD_FIELDS):
+        for key in ("time", "position", "count"):
+            if key not in item:
+                raise UserError(f"{label} has no {key}; a drop is time = s, position = [x, y, z] m, count = pellets")
+        position = item["position"]
+        if not (isinstance(position, list) and len(position) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in position)):
+            raise UserError(f"{label} position = {position!r}: give [x, y, z] in metres")
+        count = item["count"]
+        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+            raise UserError(f"{label} count = {count!r}: give a whole number of pellets >= 1")
+        out.append(FoodSpec(time=_number(item, "time", 0.0, label), position=tuple(float(v) for v in position),
+                            count=count, spread=_number(item, "spread", 1.0, label),
+                            sink_speed=_number(item, "sink_speed", FoodSpec.sink_speed, label),
+                            bottom_seconds=_number(item, "bottom_seconds", FoodSpec.bottom_seconds, label)))
+    return out
+
+
+def _check_food(settings: ShotSettings, where: str) -> None:
+    """The drops against the shot's volume and length (shot.check_food), each error naming its [[food]] table."""
+    if not settings.food:
+        return
+    from .config import load_species
+    from .shot import check_food
+
+    check_food(settings, load_species(settings.species), label=lambda n: f"{where} [[food]] #{n}")
