@@ -456,7 +456,7 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         bar.set_postfix_str(settings.preview.name)
         cage = shot_cage(settings, species)
         written.append(write_preview(settings.preview, cache, cage.half_extents, cage.shape == "cylinder",
-                                     bottom_y=cage.bounds_y(species.kind)[0]))
+                                     bottom_y=cage.bounds_y(species.kind)[0], scenery=preview_scenery(settings)))
         bar.update(1)
     bar.close()
     t2 = time.perf_counter()
@@ -482,6 +482,22 @@ def _sets(settings: ShotSettings) -> list:
     from .usd_set import set_info
 
     return [set_info(path) for path in settings.sets]
+
+
+def preview_scenery(settings: ShotSettings):
+    """The shot's paths and obstacle meshes (where they are at the first frame) for its preview."""
+    from .exporters.preview import Scenery
+
+    solids = []
+    for spec in settings.obstacles:
+        for mesh, motion in (spec.parts() if hasattr(spec, "parts") else []):  # floor planes draw nothing
+            vertices = np.asarray(mesh.vertices, np.float64)
+            if motion is not None:
+                m = motion.matrix(0.0)
+                vertices = vertices @ m[:3, :3].T + m[:3, 3]
+            solids.append(vertices)
+    paths = [np.vstack([p.points, p.points[:1]]) if p.closed else np.asarray(p.points) for p in settings.paths]
+    return Scenery(paths=tuple(paths), solids=tuple(solids))
 
 
 def uses_instancing(settings: ShotSettings) -> bool:

@@ -5,8 +5,11 @@
   each fish with its trail over the last 2 s drawn under it, and a frame and time counter.
 
 Both draw the cache's extra points shown at the frame over the fish: food pellets as small brown dots,
-other point sets (predators) as dark rings.
+other point sets (predators) as dark rings; and a shot's scenery under them (:class:`Scenery`: paths as blue
+lines, obstacles as grey outlines).
 """
+
+import dataclasses
 
 import os
 from pathlib import Path
@@ -18,25 +21,34 @@ from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 from cbil_taichi.rigs.skinning import quat_to_matrix
 
+@dataclasses.dataclass(frozen=True)
+class Scenery:
+    """What a preview draws under the school: ``paths`` polylines [n, 3] and ``solids`` obstacle vertices [m, 3]
+    (drawn as the outline of their projection in each view), world metres."""
+
+    paths: tuple = ()
+    solids: tuple = ()
+
+
 def write_preview(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
-                  cylinder: bool = True, bottom_y: float | None = None) -> Path:
+                  cylinder: bool = True, bottom_y: float | None = None, scenery: Scenery = Scenery()) -> Path:
     """The preview its extension asks for: .mp4 a video, anything else a PNG. ``bottom_y``: the world y of
     the volume's floor (default ``-2 * half height``: fish under a surface at y = 0; birds: 0, the ground)."""
     suffix = Path(path).suffix.lower()
     if suffix == ".mp4":
-        return write_preview_video(path, cache, cage_half_extents, cylinder, bottom_y=bottom_y)
-    return write_preview_png(path, cache, cage_half_extents, cylinder, bottom_y=bottom_y)
+        return write_preview_video(path, cache, cage_half_extents, cylinder, bottom_y=bottom_y, scenery=scenery)
+    return write_preview_png(path, cache, cage_half_extents, cylinder, bottom_y=bottom_y, scenery=scenery)
 
 
 def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
                       cylinder: bool = True, trail_seconds: float = 2.0, size: int = 480,
-                      bottom_y: float | None = None) -> Path:
+                      bottom_y: float | None = None, scenery: Scenery = Scenery()) -> Path:
     """Draw the last frame of ``cache`` seen from above (x right, z down) and from the side
     (x right, y up), with each fish's trail over the last ``trail_seconds``; write it atomically."""
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise UserError(f"preview {path}: use a .png file name")
-    canvas = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y).draw(cache.num_frames - 1)
+    canvas = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y, scenery).draw(cache.num_frames - 1)
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), canvas):
             raise UserError(f"could not write the preview {path}; check the folder")
@@ -45,7 +57,7 @@ def write_preview_png(path: str | os.PathLike, cache, cage_half_extents: tuple[f
 
 def write_preview_video(path: str | os.PathLike, cache, cage_half_extents: tuple[float, float, float],
                         cylinder: bool = True, trail_seconds: float = 2.0, size: int = 480,
-                        bottom_y: float | None = None) -> Path:
+                        bottom_y: float | None = None, scenery: Scenery = Scenery()) -> Path:
     """Every frame of ``cache`` as an H.264 .mp4 at the cache's fps, ``2 * size`` x ``size`` pixels, top view
     left and side view right, each fish over its trail of the last ``trail_seconds``, with a frame and time
     counter; written atomically. Where no encoder runs, PNG frames in ``<stem>_frames/`` instead, with a line
@@ -57,7 +69,7 @@ def write_preview_video(path: str | os.PathLike, cache, cage_half_extents: tuple
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise UserError(f"preview {path}: use a .mp4 file name")
-    painter = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y)
+    painter = _Painter(cache, cage_half_extents, cylinder, trail_seconds, size, bottom_y, scenery)
     frames = (painter.draw(t, counter=True) for t in range(cache.num_frames))
     result = write_video(path, frames, cache.fps, (2 * size, size))
     if result.fallback_reason:
@@ -74,9 +86,12 @@ class _Painter:
     FOOD_BGR = (30, 80, 150)
     POINTS_BGR = (50, 50, 50)
 
+    PATH_BGR = (200, 150, 90)
+    SOLID_BGR = (120, 120, 120)
+
     def __init__(self, cache, cage_half_extents, cylinder: bool, trail_seconds: float, size: int,
-                 bottom_y: float | None = None):
-        self.cache, self.cylinder, self.size = cache, cylinder, size
+                 bottom_y: float | None = None, scenery: Scenery = Scenery()):
+        self.cache, self.cylinder, self.size, self.scenery = cache, cylinder, size, scenery
         self.half = cage_half_extents
         self.centre_y = (-2.0 * cage_half_extents[1] if bottom_y is None else float(bottom_y)) + cage_half_extents[1]
         self.trail = max(2, int(trail_seconds * cache.fps))
@@ -103,6 +118,18 @@ class _Painter:
                 lo, _ = self._to_px(np.array([-half_u]), np.array([-half_v]), half_u, half_v, x0)
                 hi, _ = self._to_px(np.array([half_u]), np.array([half_v]), half_u, half_v, x0)
                 cv2.rectangle(canvas, tuple(lo[0].astype(int)), tuple(hi[0].astype(int)), (150, 150, 150), 2)
+            centre_v = 0.0 if va == 2 else self.centre_y
+            for solid in self.scenery.solids:
+                v = np.asarray(solid, np.float64)
+                px, _ = self._to_px(v[:, ua], vsign * (v[:, va] - centre_v), half_u, half_v, x0)
+                hull = cv2.convexHull(np.round(px * 16).astype(np.int32))
+                cv2.fillPoly(canvas, [hull], (225, 225, 225), cv2.LINE_AA, shift=4)
+                cv2.polylines(canvas, [hull], True, self.SOLID_BGR, 2, cv2.LINE_AA, shift=4)
+            for line in self.scenery.paths:
+                v = np.asarray(line, np.float64)
+                px, _ = self._to_px(v[:, ua], vsign * (v[:, va] - centre_v), half_u, half_v, x0)
+                cv2.polylines(canvas, [np.round(px * 16).astype(np.int32)], False, self.PATH_BGR, 2, cv2.LINE_AA,
+                              shift=4)
             label = "top view" if va == 2 else "side view"
             cv2.putText(canvas, label, (x0 + 10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (60, 60, 60), 1, cv2.LINE_AA)
         return canvas

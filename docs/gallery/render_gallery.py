@@ -22,8 +22,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 SHOTS = ("shark_circle", "angelfish_alignment", "sardine_aggregation")
-SHOT_FILES = {"feeding_frenzy": 11.0}
-"""Shot files of examples/shots/ and the time (s) of the frame drawn: the feeding frenzy after its third drop."""
+SHOT_FILES = {"feeding_frenzy": 11.0, "reef_pass": 11.0}
+"""Shot files of examples/shots/ and the time (s) of the frame drawn: the feeding frenzy after its third drop, the
+reef pass as the shark crosses the stream."""
 PREVIEW_WIDTH = 720
 """The previews are 960 x 480; scaled to this width they stay a few tens of kB."""
 
@@ -46,7 +47,7 @@ def render_shot_files() -> list[Path]:
 
     from cbil_taichi.config import load_species
     from cbil_taichi.exporters.preview import write_preview_png
-    from cbil_taichi.shot import shot_cage, simulate_shot
+    from cbil_taichi.shot import preview_scenery, shot_cage, simulate_shot
     from cbil_taichi.shotfile import load_shot_file
 
     written = []
@@ -61,7 +62,8 @@ def render_shot_files() -> list[Path]:
             species = load_species(settings.species)
             cage = shot_cage(settings, species)
             png = Path(tmp) / f"{name}.png"
-            write_preview_png(png, cut, cage.half_extents, cage.shape == "cylinder", bottom_y=cage.bounds_y(species.kind)[0])
+            write_preview_png(png, cut, cage.half_extents, cage.shape == "cylinder",
+                              bottom_y=cage.bounds_y(species.kind)[0], scenery=preview_scenery(settings))
             written.append(_shrink(png, HERE / f"{name}.png"))
     return written
 
