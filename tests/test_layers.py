@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     {"(package)", "errors", "precision", "progress", "runtime", "priors", "scenes", "species"},
     {"atomic", "metrics", "cli_support"},
-    {"cache", "rundir", "weights"},
+    {"cache", "rundir", "weights", "usd_set"},
     {"rigs"},
     {"config"},
     {"sim", "exporters"},

@@ -221,7 +221,7 @@ def test_preview_side_view_frames_the_volume(tmp_path, bottom_y, y):
     cache = SimpleNamespace(positions=np.tile(np.array([0.0, y, 0.0], np.float32), (frames, 1, 1)),
                             orientations=np.tile(np.array([1.0, 0, 0, 0], np.float32), (frames, 1, 1)),
                             colors=np.zeros((1, 3), np.float32), body_lengths=np.ones(1, np.float32), fps=30.0,
-                            num_frames=frames, num_agents=1)
+                            num_frames=frames, num_agents=1, extra_points={})
     png = write_preview_png(tmp_path / "p.png", cache, (10.0, 5.0, 10.0), cylinder=False, bottom_y=bottom_y)
     side = cv2.imread(str(png))[:, 480:]
     dark = np.argwhere(side.min(axis=-1) < 60)  # the fish's body line (the box and labels are grey)
