@@ -245,6 +245,10 @@ class ShotSettings:
     the clamp see as walls (one clearance)."""
     sets: tuple = ()
     """USD sets (paths) the shot was made with: a USD export references them under /World/set, lined up."""
+    groups: tuple = ()
+    """groups.GroupSpecs: other Schools (their own species, count and schedule) in the same volume, stepped in
+    lockstep with this one and each written beside the shot (groups.group_path); they see one another only as
+    points (a group the school flees, a group that chases the school)."""
 
 
 def shipped_prior(task: str, species: str | None = None, scene: str | None = None) -> Path:
@@ -382,7 +386,7 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
                         f"{', '.join(INSTANCING_EXTENSIONS)} or drop --instancing")
     if settings.preview is not None:
         _check_extension("--preview", settings.preview, PREVIEW_EXTENSIONS)
-    check_resources(estimate_shot(settings))
+    check_resources(estimate_shot(dataclasses.replace(settings, fish=settings.fish + sum(g.fish for g in settings.groups))))
     species, task, prior = _check(settings)
     npz = ext == ".npz"
     instanced = uses_instancing(settings) and getattr(species, "kind", "fish") == "fish"
@@ -396,28 +400,22 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
 
     init_taichi()
     t0 = time.perf_counter()
-    cache, controller = _simulate(settings, species, task, prior)
+    group_caches = {}
+    cache, controller = _simulate(settings, species, task, prior, groups_out=group_caches)
     t1 = time.perf_counter()
     from .progress import progress_bar
 
-    bar = progress_bar(1 + (settings.preview is not None), unit="file", desc="export")
+    bar = progress_bar(1 + len(group_caches) + (settings.preview is not None), unit="file", desc="export")
+    written = []
+    if settings.groups:
+        from .groups import write_groups
+
+        groups_written = write_groups(settings, group_caches, shot_cage(settings, species), bar)
+        written += [p for files in groups_written.values() for p in files]
     bar.set_postfix_str(out.name)
-    if npz:
-        from .exporters.points import write_point_cache
-
-        written = [write_point_cache(out, cache)]
-    elif instanced:
-        from .exporters.usd_instanced import write_school_instanced_usd
-
-        written = write_school_instanced_usd(out, cache, rig, swim=species.swim_params(), sets=_sets(settings))
-    elif ext == ".glb":
-        from .exporters.gltf import write_school_glb
-
-        written = write_school_glb(out, cache, rig, animate_rig(rig, cache, species))
-    else:
-        from .exporters.usd import write_school_usd
-
-        written = write_school_usd(out, cache, rig, animate_rig(rig, cache, species), sets=_sets(settings))
+    written = _write_cache(out, cache, species, rig, instanced, sets=_sets(settings),
+                           groups=[(name, files[0]) for name, files in groups_written.items()]
+                           if settings.groups else ()) + written
     bar.update(1)
     if settings.preview is not None:
         from .exporters.preview import write_preview
@@ -444,6 +442,27 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
         log(f"wrote {Path(path).resolve()}")
     log(f"exported in {t2 - t1:.1f} s")
     return [Path(p) for p in written]
+
+
+def _write_cache(out: Path, cache, species: SpeciesConfig, rig, instanced: bool, sets=(), groups=()) -> list:
+    """Write ``cache`` to ``out`` by its extension (the point cache, instanced or skinned USD, glTF); ``sets`` and
+    ``groups`` ((name, file) of each group's shot) are referenced by a USD shot. Returns the files written."""
+    ext = Path(out).suffix.lower()
+    if ext == ".npz":
+        from .exporters.points import write_point_cache
+
+        return [write_point_cache(out, cache)]
+    if instanced:
+        from .exporters.usd_instanced import write_school_instanced_usd
+
+        return list(write_school_instanced_usd(out, cache, rig, swim=species.swim_params(), sets=sets, groups=groups))
+    if ext == ".glb":
+        from .exporters.gltf import write_school_glb
+
+        return list(write_school_glb(out, cache, rig, animate_rig(rig, cache, species)))
+    from .exporters.usd import write_school_usd
+
+    return list(write_school_usd(out, cache, rig, animate_rig(rig, cache, species), sets=sets, groups=groups))
 
 
 def _sets(settings: ShotSettings) -> list:
@@ -631,19 +650,70 @@ def _check(settings: ShotSettings, need_prior: bool = True):
             _segment_prior(seg, species, settings)
     shot_cage(settings, species)  # configs validate when made: these raise on bad input
     SimConfig(num_agents=settings.fish, seed=settings.seed)
+    if settings.groups:
+        from .groups import check_groups
+
+        check_groups(settings, shot_cage(settings, species))
     return species, task, prior
 
 
-def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, prior, controller=None):
-    """Lay the school out by ``settings.start``, run the controller, record; (cache, controller)."""
-    from .animate import record
+def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, prior, controller=None,
+              groups_out: dict | None = None):
+    """Lay the school out by ``settings.start``, run the controller, record; (cache, controller). With
+    ``settings.groups``, the groups run in lockstep and their caches go into ``groups_out`` by name."""
+    from .animate import record_lockstep
     from .runtime import init_taichi
-    from .sim.school import School
 
     init_taichi()
     cage = shot_cage(settings, species)
-    sim = SimConfig(num_agents=settings.fish, seed=settings.seed)
     _, field = obstacle_grid(settings, cage, species)
+    school = _shot_school(settings, species, task, cage, field)
+    builtin = controller is None
+    if builtin:
+        controller = build_controller(settings, task, prior)
+    extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
+    groups, points = [], []
+    if settings.groups:
+        from .groups import SchoolPoints, start_groups
+
+        points = [SchoolPoints(school)]
+        groups = start_groups(settings, cage, field, prey=points[0])
+        points += [g.points for g in groups]
+    if builtin and (settings.schedule or settings.predators or groups):
+        flee = [rule for g in groups for rule in g.flight_rules()]
+        controller, predator_points = _behaviour_layer(settings, species, controller, extra_rules=flee)
+        extra.update(predator_points)
+    from .progress import progress_bar
+
+    bar = progress_bar(1, unit="step", desc="simulate")
+
+    def advanced(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    runs = [(school, controller, extra)] + [(g.school, g.controller, g.extra_points) for g in groups]
+    after = None
+    if groups:
+        from .groups import refresh
+
+        after = refresh(points)
+    caches = record_lockstep(runs, settings.seconds, fps=settings.fps, preroll_seconds=settings.preroll,
+                             progress=advanced, after_step=after)
+    bar.close()
+    cache = caches[0]
+    if builtin:
+        cache = _task_colors(cache, controller, task)
+    for g, group_cache in zip(groups, caches[1:]):
+        if groups_out is not None:
+            groups_out[g.spec.name] = _task_colors(group_cache, g.controller, g.task)
+    return cache, controller
+
+
+def _shot_school(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, cage: CageConfig, field):
+    """The shot's School in ``cage`` (obstacles ``field``), laid out by ``settings.start`` (and its first path)."""
+    from .sim.school import School
+
+    sim = SimConfig(num_agents=settings.fish, seed=settings.seed)
     school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius), obstacles=field)
     if settings.start == "training":
         from .env.vec_env import HEADING_SPREAD_DEG
@@ -657,27 +727,7 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
         _on_path(school, settings, species)
     if field is not None:
         _out_of_obstacles(school, field)
-    builtin = controller is None
-    if builtin:
-        controller = build_controller(settings, task, prior)
-    extra = _extra_points(controller, task) if builtin and settings.controller != "boids" else {}
-    if builtin and (settings.schedule or settings.predators):
-        controller, predator_points = _behaviour_layer(settings, species, controller)
-        extra.update(predator_points)
-    from .progress import progress_bar
-
-    bar = progress_bar(1, unit="step", desc="simulate")
-
-    def advanced(done: int, total: int) -> None:
-        bar.total = total
-        bar.update(done - bar.n)
-
-    cache = record(school, controller, settings.seconds, fps=settings.fps, preroll_seconds=settings.preroll,
-                   extra_points=extra, progress=advanced)
-    bar.close()
-    if builtin:
-        cache = _task_colors(cache, controller, task)
-    return cache, controller
+    return school
 
 
 def obstacle_grid(settings: ShotSettings, cage: CageConfig, species: SpeciesConfig):
@@ -735,9 +785,10 @@ def _out_of_obstacles(school, field) -> None:
     school.pos.from_numpy(positions.astype(np.float32))
 
 
-def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):
+def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, extra_rules=()):
     """The shot's schedule and predators as one BehaviourLayer (the first segment's controller is ``first``, made
-    by the caller as a single-behaviour shot's); returns it and the predators' recorded points."""
+    by the caller as a single-behaviour shot's), ``extra_rules`` (a group's fish to flee) after the predators';
+    returns it and the predators' recorded points."""
     from .behaviour.keyframes import Keyframes
     from .behaviour.layer import BehaviourLayer, Segment
     from .behaviour.paths import TargetSeek
@@ -765,7 +816,7 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first):
                                 rules=segment_rules(seg)))
     rules = [PredatorFlight(p.path(), radius=p.radius, flight_distance=p.flight_distance,
                             alert_distance=p.alert_distance) for p in settings.predators]
-    layer = BehaviourLayer(segments, rules, start_time=-settings.preroll)
+    layer = BehaviourLayer(segments, rules + list(extra_rules), start_time=-settings.preroll)
     layer.name = " -> ".join(f"{s.name} ({s.controller.name})" for s in segments)
     points = {}
     for i, rule in enumerate(rules):

@@ -13,6 +13,10 @@
                     or floor = y (m) and normal (a floor plane)
     [obstacles]     usd = "set.usda" (every Mesh of an artist's set), prims = ["/World/rocks", ...]
     [path] usd, [[predator]] usd = "set.usda:/World/shark": the path's curve, the predator's keys from a USD set
+    [[group]]       name, species, fish, seed, behaviour + controller (+ any segment field) or [[group.schedule]],
+                    start_position = [x, y, z] (m), flee (the school flees its fish: radius, flight_distance,
+                    alert_distance as a [[predator]]'s), chase (its fish hunt the school: chase_target, chase_weight,
+                    chase_speed m/s): another School in the same volume (groups.py)
 
 Read and checked here into ShotSettings (shot.py runs it); every error names the file, the table and the
 field, and nothing is written. Relative paths are relative to the shot file.
@@ -40,7 +44,10 @@ PATH_FIELDS = ("name", "points", "usd", "closed", "speed", "width", "follow")
 PREDATOR_FIELDS = ("keys", "usd", "radius", "flight_distance", "alert_distance", "loop")
 OBSTACLE_FIELDS = ("mesh", "position", "scale", "yaw_deg", "keys", "loop", "usd", "floor", "normal")
 SET_OBSTACLE_FIELDS = ("usd", "prims")
-SECTIONS = ("shot", "volume", "schedule", "path", "predator", "obstacle", "obstacles")
+GROUP_FIELDS = ("name", "species", "fish", "seed", "schedule", "start_position", "flee", "radius", "flight_distance",
+                "alert_distance", "chase", "chase_target", "chase_weight", "chase_speed") \
+    + tuple(f for f in SEGMENT_FIELDS if f not in ("start", "blend", "seed"))
+SECTIONS = ("shot", "volume", "schedule", "path", "predator", "obstacle", "obstacles", "group")
 
 
 def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
@@ -64,13 +71,14 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
     paths = _paths(data.get("path", []), where, path.parent)
     segments = _schedule(data.get("schedule"), where, path.parent, {p.name for p in paths})
     predators = _predators(data.get("predator", []), where, path.parent)
+    groups = _groups(data.get("group", []), where, path.parent, {p.name for p in paths}, shot.get("seed", 0))
     obstacles = _set_obstacles(_table(data, "obstacles", where), where, path.parent) \
         + _obstacles(data.get("obstacle", []), where, path.parent)
     first = segments[0]
     settings = dict(out=out, preview=preview, instancing=instancing, task=first.task, controller=first.controller,
                     direction=first.direction, target_speed=first.target_speed, prior=first.prior,
                     schedule=tuple(segments), paths=tuple(paths), predators=tuple(predators),
-                    obstacles=tuple(obstacles), sets=_sets_used(paths, predators, obstacles))
+                    obstacles=tuple(obstacles), sets=_sets_used(paths, predators, obstacles), groups=tuple(groups))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period"):
         if key in shot:
             settings[key] = shot[key]
@@ -243,13 +251,84 @@ def _predators(items, where: str, base: Path) -> list[PredatorSpec]:
         loop = item.get("loop", False)
         if not isinstance(loop, bool):
             raise UserError(f"{label} loop = {loop!r}: give true or false")
-        flight = _number(item, "flight_distance", 3.0, label, low=1e-6)
-        alert = _number(item, "alert_distance", None, label, low=1e-6)
-        if alert is not None and alert <= flight:
-            raise UserError(f"{label} alert_distance = {alert:g} must exceed flight_distance = {flight:g}")
+        flight, alert = _flight_distances(item, label)
         out.append(PredatorSpec(keys=tuple(map(tuple, arr)), radius=_number(item, "radius", 0.5, label),
                                 flight_distance=flight, alert_distance=alert, loop=loop,
                                 **({"source": _set_file(item["usd"], label, base)} if "usd" in item else {})))
+    return out
+
+
+def _flight_distances(item: dict, label: str) -> tuple:
+    """(flight_distance, alert_distance or None) of a predator, the alert distance beyond the flight distance."""
+    flight = _number(item, "flight_distance", 3.0, label, low=1e-6)
+    alert = _number(item, "alert_distance", None, label, low=1e-6)
+    if alert is not None and alert <= flight:
+        raise UserError(f"{label} alert_distance = {alert:g} must exceed flight_distance = {flight:g}")
+    return flight, alert
+
+
+# -- groups (groups.py) ----------------------------------------------------------------------------
+
+
+def _groups(items, where: str, base: Path, path_names, shot_seed: int) -> list:
+    """[[group]] tables: each another School with its species, count and schedule."""
+    from .behaviour.rules import CHASE_TARGETS
+    from .config import load_species
+    from .groups import GROUP_NAME, GroupSpec
+
+    out = []
+    for n, (label, item) in enumerate(_tables(items, where, "group", GROUP_FIELDS), start=1):
+        name = item.get("name")
+        if not isinstance(name, str) or not GROUP_NAME.match(name):
+            raise UserError(f"{label} name = {name!r}: give each group a name of letters, digits and _ "
+                            "(e.g. name = \"sharks\"; it names the group's file and prim)")
+        if any(g.name == name for g in out):
+            raise UserError(f"{label} name = {name!r}: another group has that name; give each its own")
+        label = f"{where} [[group]] {name}"
+        if "species" not in item:
+            raise UserError(f"{label} has no species; add species = \"shark\" (a built-in name or a species .toml)")
+        species = item["species"]
+        if not isinstance(species, str):
+            raise UserError(f"{label} species = {species!r}: give a built-in species name or a species .toml")
+        try:
+            load_species(species if not species.endswith(".toml") else str((base / species).resolve()))
+        except UserError as exc:
+            raise UserError(f"{label} species: {exc}") from None
+        if species.endswith(".toml"):
+            species = str((base / species).resolve())
+        fish = item.get("fish")
+        if not isinstance(fish, int) or isinstance(fish, bool) or fish < 1:
+            raise UserError(f"{label} fish = {fish!r}: give the group's count, a whole number >= 1")
+        seed = item.get("seed", shot_seed + n)
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise UserError(f"{label} seed = {seed!r}: give a whole number >= 0")
+        one = {k: v for k, v in item.items() if k in SEGMENT_FIELDS}
+        if "schedule" in item and one:
+            raise UserError(f"{label}: give {next(iter(one))} in its [[group.schedule]] tables, or drop the schedule")
+        if "schedule" not in item and "behaviour" not in item:
+            raise UserError(f"{label} has no behaviour; add behaviour = one of {', '.join(TASKS)} "
+                            "(and controller), or [[group.schedule]] tables")
+        schedule = _schedule(item["schedule"] if "schedule" in item else [one], label, base, path_names)
+        start = item.get("start_position")
+        if start is not None and (_rows([start], 3) is None):
+            raise UserError(f"{label} start_position = {start!r}: give [x, y, z] in metres")
+        flags = {}
+        for key in ("flee", "chase"):
+            flags[key] = item.get(key, False)
+            if not isinstance(flags[key], bool):
+                raise UserError(f"{label} {key} = {flags[key]!r}: give true or false")
+        target = item.get("chase_target", "nearest")
+        if target not in CHASE_TARGETS:
+            raise UserError(f"{label} chase_target = {target!r}: give one of {', '.join(CHASE_TARGETS)}")
+        weight = _number(item, "chase_weight", 0.8, label)
+        if weight > 1.0:
+            raise UserError(f"{label} chase_weight = {weight:g}: give a weight from 0 to 1")
+        flight, alert = _flight_distances(item, label)
+        out.append(GroupSpec(name=name, species=species, fish=fish, schedule=tuple(schedule), seed=seed,
+                             start_position=None if start is None else tuple(float(v) for v in start),
+                             flee=flags["flee"], radius=_number(item, "radius", 0.5, label), flight_distance=flight,
+                             alert_distance=alert, chase=flags["chase"], chase_target=target, chase_weight=weight,
+                             chase_speed=_number(item, "chase_speed", None, label, low=1e-6)))
     return out
 
 

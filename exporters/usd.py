@@ -20,6 +20,8 @@ Layout of a shot written by :func:`write_school_usd` (``shot.usda``)::
                                         skipped; ``ids`` and ``velocities`` per frame)
       /set                              with ``sets``: Xform (the set-to-simulation transform) referencing the
                                         artist's USD set the shot was made with (:func:`reference_sets`)
+      /groups/<name>                    with ``groups``: Xform referencing each group's own shot file (another
+                                        school stepped with this one, written beside it: :func:`reference_groups`)
 
 and of the rig asset (:func:`write_rig_asset`, ``shot_tuna_rig.usda``)::
 
@@ -79,6 +81,7 @@ __all__ = [
     "finite_difference_velocities",
     "shot_layer",
     "reference_sets",
+    "reference_groups",
 ]
 
 ALLOWED_EXTENSIONS = (".usda", ".usdc", ".usd")
@@ -136,6 +139,7 @@ def write_school_usd(
     point_width: float = 0.02,
     rig_file_name: str | None = None,
     sets: Sequence[Any] = (),
+    groups: Sequence[tuple[str, Any]] = (),
 ) -> list[Path]:
     """Write the shot ``out_path`` and its rig asset beside it; return ``[shot, rig asset]``.
 
@@ -149,7 +153,8 @@ def write_school_usd(
     scope's root prim with constant width ``point_width`` (metres) and per-frame ``ids`` (row indices).
     The rig asset is ``rig_file_name`` or :func:`rig_asset_name`; the shot references it as ``./<name>``.
     ``sets`` (usd_set.SetInfo) are the artist's sets the shot was made with, referenced lined up
-    (:func:`reference_sets`).
+    (:func:`reference_sets`); ``groups`` ((name, file) of each group's shot) are referenced under
+    /World/groups (:func:`reference_groups`).
     Both files are written to temporary names and renamed at the end (rig first, then shot): an error
     before the renames leaves no file behind and any previous shot and rig untouched.
     """
@@ -166,6 +171,7 @@ def write_school_usd(
     rig_layer = _build_rig_layer(rig, None)
     shot_layer = _build_shot_layer(cache, rig, skel_anim, fish_scope, point_width, f"./{rig_name}")
     reference_sets(shot_layer, sets, out_path)
+    reference_groups(shot_layer, groups, out_path)
     # Shot outermost: the inner (rig) rename happens first, and a failure anywhere removes both temp files.
     with atomic_path(out_path) as shot_tmp, atomic_path(rig_path) as rig_tmp:
         _export(rig_layer, rig_tmp, fmt)
@@ -440,9 +446,7 @@ def reference_sets(layer: Sdf.Layer, sets: Sequence[Any], out_path: Path) -> Non
     fps = float(layer.timeCodesPerSecond)
     listed = []
     for k, info in enumerate(sets):
-        asset = os.path.relpath(Path(info.path).resolve(), Path(out_path).parent.resolve())
-        asset = Path(asset).as_posix()
-        asset = asset if asset.startswith("../") else f"./{asset}"
+        asset = _relative_asset(info.path, out_path)
         prim = _prim(root, "set" if k == 0 else f"set_{k}", "Xform")
         matrix = Gf.Matrix4d(*np.asarray(info.to_simulation, np.float64).T.reshape(-1).tolist())  # Gf: row vectors
         _attr(prim, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, matrix)
@@ -459,6 +463,30 @@ def reference_sets(layer: Sdf.Layer, sets: Sequence[Any], out_path: Path) -> Non
     data = dict(layer.customLayerData)
     data["cbil"] = {**dict(data.get("cbil", {})), "sets": Vt.StringArray(listed)}
     layer.customLayerData = data
+
+
+def reference_groups(layer: Sdf.Layer, groups: Sequence[tuple[str, Any]], out_path: Path) -> None:
+    """Reference each group's shot file ((name, path): another school of the same shot, in the same simulation
+    frame and on the same frames) under the shot's root prim as ``groups/<name>``, by a path relative to the
+    shot, so that opening the shot opens every school; customLayerData ``cbil.groups`` lists the same paths."""
+    if not groups:
+        return
+    root = layer.GetPrimAtPath(Sdf.Path("/" + layer.defaultPrim))
+    scope = _prim(root, "groups", "Xform")
+    listed = []
+    for name, path in groups:
+        asset = _relative_asset(path, out_path)
+        _prim(scope, _identifier(name), "Xform").referenceList.Prepend(Sdf.Reference(asset))
+        listed.append(asset)
+    data = dict(layer.customLayerData)
+    data["cbil"] = {**dict(data.get("cbil", {})), "groups": Vt.StringArray(listed)}
+    layer.customLayerData = data
+
+
+def _relative_asset(path: Any, out_path: Path) -> str:
+    """``path`` as an asset path relative to the shot ``out_path`` (``./x.usda``, ``../set/x.usda``)."""
+    asset = Path(os.path.relpath(Path(path).resolve(), Path(out_path).parent.resolve())).as_posix()
+    return asset if asset.startswith("../") else f"./{asset}"
 
 
 def _build_shot_layer(cache: "AnimationCache", rig: "Rig", anim: Any, fish_scope: str,

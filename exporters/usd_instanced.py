@@ -58,7 +58,7 @@ from cbil_taichi.rigs.swim import SwimParams, segment_angles, swim_phase, yaw_qu
 
 from .usd import (_attr, _author_extra_points, _check_folder, _check_rig, _define_extra_points, _export,
                   _extent, _format_for, _identifier, _prim, _species_material, _wxyz_to_gf,
-                  finite_difference_velocities, reference_sets, shot_layer)
+                  finite_difference_velocities, reference_groups, reference_sets, shot_layer)
 from .usd_material import bind_material, rig_vertex_colors
 
 if TYPE_CHECKING:
@@ -100,6 +100,7 @@ def write_school_instanced_usd(
     fish_scope: str = "/World/School",
     point_width: float = 0.02,
     sets: Sequence[Any] = (),
+    groups: Sequence[tuple[str, Any]] = (),
 ) -> list[Path]:
     """Write ``cache`` as one PointInstancer over baked swim poses of ``rig`` (module docstring); return ``[shot]``.
 
@@ -114,6 +115,7 @@ def write_school_instanced_usd(
     _check_rig(rig)
     layer = _build_layer(cache, rig, swim, params, fish_scope, point_width)
     reference_sets(layer, sets, out_path)
+    reference_groups(layer, groups, out_path)
     with atomic_path(out_path) as tmp:
         _export(layer, tmp, fmt)
     return [out_path]

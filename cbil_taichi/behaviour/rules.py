@@ -77,3 +77,44 @@ class PredatorFlight:
         wr = w[rows, None]
         out[rows] = (1.0 - wr) * out[rows] + wr * flee
         return out
+
+
+CHASE_TARGETS = ("nearest", "centroid")
+"""What a hunting group steers towards (``Chase.target``): each hunter its nearest prey fish, or the prey's centroid."""
+
+
+@dataclasses.dataclass
+class Chase:
+    """Hunters steer towards their prey, which they see only as points (``prey.positions`` [M, 3], read after each
+    step: a ``groups.SchoolPoints``), never as neighbours: each hunter towards its nearest prey fish (``target``
+    'nearest') or the prey's centroid ('centroid'), at ``speed`` (m/s; default the hunter species' top speed),
+    replacing ``weight`` (0-1) of its controller's action, so that the controller's wall avoidance keeps the rest."""
+
+    prey: object
+    target: str = "nearest"
+    weight: float = 0.8
+    speed: float | None = None
+    enabled: bool = True
+
+    def __post_init__(self):
+        if self.target not in CHASE_TARGETS:
+            raise ValueError(f"chase target must be one of {', '.join(CHASE_TARGETS)}, got {self.target!r}")
+
+    def bind(self, school) -> None:
+        self.school = school
+
+    def goals(self, positions: np.ndarray) -> np.ndarray:
+        """The point [M, 3] each hunter at ``positions`` [M, 3] steers towards."""
+        prey = np.asarray(self.prey.positions, np.float64)
+        if self.target == "centroid":
+            return np.broadcast_to(prey.mean(axis=0), positions.shape)
+        d = np.linalg.norm(positions[:, None, :] - prey[None, :, :], axis=2)
+        return prey[np.argmin(d, axis=1)]
+
+    def apply(self, school, actions: np.ndarray, t: float) -> np.ndarray:
+        if not self.enabled or self.weight <= 0 or len(self.prey.positions) == 0:
+            return actions
+        positions = school.pos.to_numpy().astype(np.float64)
+        speed = school.species.max_speed if self.speed is None else self.speed
+        chase = steer_actions(school, self.goals(positions) - positions, np.full(len(positions), speed))
+        return ((1.0 - self.weight) * np.asarray(actions, np.float32) + self.weight * chase).astype(np.float32)
