@@ -435,6 +435,9 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     behaviour = "free swimming" if task.name == "none" else task.name
     log(f"simulated {settings.fish} {species.name} {behaviour} for {settings.seconds:g} s "
         f"({cache.num_frames} frames at {cache.fps:g} fps, {controller.name} controller) in {t1 - t0:.1f} s")
+    for group in settings.groups:
+        log(f"with group {group.name}: {group.fish} {Path(group.species).stem}"
+            + (" (the school flees it)" if group.flee else "") + (" (chasing the school)" if group.chase else ""))
     if not npz:
         log(f"plays at {cache.fps:g} fps, frames 0-{cache.num_frames - 1}: set the scene's frame rate to {cache.fps:g} "
             f"before importing (docs/export.md)")
@@ -604,8 +607,9 @@ def _duration(s: float) -> str:
     return f"{s / (365.25 * 86400):.3g} years"
 
 
-def simulate_shot(settings: ShotSettings, controller=None):
-    """Simulate a shot without writing anything; returns (AnimationCache, the controller that ran).
+def simulate_shot(settings: ShotSettings, controller=None, groups_out: dict | None = None):
+    """Simulate a shot without writing anything; returns (AnimationCache, the controller that ran); each of
+    ``settings.groups``' caches goes into ``groups_out`` (a dict) by the group's name.
 
     ``controller`` replaces the one ``settings.controller`` names, and a shot file's schedule and predators
     with it: any object with ``bind(school)`` and ``act(school)`` (see controllers/base.py), run through the
@@ -613,7 +617,7 @@ def simulate_shot(settings: ShotSettings, controller=None):
     controller).
     """
     species, task, prior = _check(settings, need_prior=controller is None)
-    return _simulate(settings, species, task, prior, controller)
+    return _simulate(settings, species, task, prior, controller, groups_out=groups_out)
 
 
 def _check(settings: ShotSettings, need_prior: bool = True):
