@@ -119,38 +119,7 @@ class GroupRun:
                 for i in range(self.spec.fish)]
 
 
-def check_groups(settings, cage) -> None:
-    """Check each group as a shot of its own (species, priors, schedule): UserError before anything runs."""
-    from .shot import _check
-
-    for spec in settings.groups:
-        _check(spec.settings(settings, cage))
-
-
-def start_groups(settings, cage, field, prey: SchoolPoints) -> list[GroupRun]:
-    """Each group's School laid out in the shot's ``cage`` (``field``: the main school's obstacles, on a clock of
-    its own) and its controller, chasing ``prey`` where the group says so."""
-    from .behaviour.rules import Chase
-    from .shot import _behaviour_layer, _check, _shot_school, build_controller
-
-    runs = []
-    for spec in settings.groups:
-        one = spec.settings(settings, cage)
-        species, task, prior = _check(one)
-        own_field = None if field is None else type(field)(field.obstacles, start_time=-float(settings.preroll))
-        school = _shot_school(one, species, task, cage, own_field)
-        if spec.start_position is not None:
-            _gather(school, np.asarray(spec.start_position, np.float64), np.random.default_rng([spec.seed, 11]))
-        first = build_controller(one, task, prior)  # a group feeds on pellets of its own, not the shot's drops
-        extra = {}
-        layer, _ = _behaviour_layer(one, species, first)
-        if spec.chase:
-            layer.rules.append(Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed))
-        runs.append(GroupRun(spec, one, species, task, school, layer, SchoolPoints(school), extra))
-    return runs
-
-
-def _gather(school, centre: np.ndarray, rng: np.random.Generator) -> None:
+def gather(school, centre: np.ndarray, rng: np.random.Generator) -> None:
     """The school moved into a ball round ``centre`` (a body length of room per fish), headings kept."""
     n = school.num_agents
     lengths = school.body_length.to_numpy()
@@ -166,23 +135,3 @@ def refresh(points: list[SchoolPoints]):
         for p in points:
             p.refresh()
     return after_step
-
-
-def write_groups(settings, caches: dict, cage, bar=None) -> dict:
-    """Write each group's cache as a shot of its own beside ``settings.out`` (group_path: the same kind of file,
-    by the same writer as the main shot); returns {name: [files, its shot first]}."""
-    from .shot import _check, _write_cache, build_rig, uses_instancing
-
-    written = {}
-    for spec in settings.groups:
-        one = spec.settings(settings, cage)
-        species = _check(one, need_prior=False)[0]
-        npz = one.out.suffix.lower() == ".npz"
-        rig = None if npz else build_rig(species)
-        instanced = uses_instancing(one) and species.kind == "fish"
-        if bar is not None:
-            bar.set_postfix_str(one.out.name)
-        written[spec.name] = _write_cache(one.out, caches[spec.name], species, rig, instanced)
-        if bar is not None:
-            bar.update(1)
-    return written

@@ -439,9 +439,8 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     bar = progress_bar(1 + len(group_caches) + (settings.preview is not None), unit="file", desc="export")
     written = []
     if settings.groups:
-        from .groups import write_groups
 
-        groups_written = write_groups(settings, group_caches, shot_cage(settings, species), bar)
+        groups_written = _write_groups(settings, group_caches, shot_cage(settings, species), bar)
         written += [p for files in groups_written.values() for p in files]
     bar.set_postfix_str(out.name)
     written = _write_cache(out, cache, species, rig, instanced, sets=_sets(settings),
@@ -703,9 +702,7 @@ def _check(settings: ShotSettings, need_prior: bool = True):
     shot_cage(settings, species)  # configs validate when made: these raise on bad input
     SimConfig(num_agents=settings.fish, seed=settings.seed)
     if settings.groups:
-        from .groups import check_groups
-
-        check_groups(settings, shot_cage(settings, species))
+        _check_groups(settings, shot_cage(settings, species))
     return species, task, prior
 
 
@@ -727,10 +724,10 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
     extra = {} if food is None else {"food": lambda: _step_food(food)}
     groups, points = [], []
     if settings.groups:
-        from .groups import SchoolPoints, start_groups
+        from .groups import SchoolPoints
 
         points = [SchoolPoints(school)]
-        groups = start_groups(settings, cage, field, prey=points[0])
+        groups = _start_groups(settings, cage, field, prey=points[0])
         points += [g.points for g in groups]
     if builtin and (settings.schedule or settings.predators or groups):
         flee = [rule for g in groups for rule in g.flight_rules()]
@@ -977,3 +974,50 @@ def _task_colors(cache, controller, task: TaskConfig):
     rank = controller.tasks.rank.to_numpy()[: cache.num_agents]
     colors = np.where(rank[:, None] == 1, DOMINANT_COLOR, SUBORDINATE_COLOR).astype(np.float32)
     return dataclasses.replace(cache, colors=colors)
+
+
+def _check_groups(settings, cage) -> None:
+    """Check each group as a shot of its own (species, priors, schedule): UserError before anything runs."""
+    for spec in settings.groups:
+        _check(spec.settings(settings, cage))
+
+
+def _start_groups(settings, cage, field, prey) -> list:
+    """Each group's School laid out in the shot's ``cage`` (``field``: the main school's obstacles, on a clock of
+    its own) and its controller, chasing ``prey`` where the group says so."""
+    from .behaviour.rules import Chase
+    from .groups import GroupRun, SchoolPoints, gather
+
+    runs = []
+    for spec in settings.groups:
+        one = spec.settings(settings, cage)
+        species, task, prior = _check(one)
+        own_field = None if field is None else type(field)(field.obstacles, start_time=-float(settings.preroll))
+        school = _shot_school(one, species, task, cage, own_field)
+        if spec.start_position is not None:
+            gather(school, np.asarray(spec.start_position, np.float64), np.random.default_rng([spec.seed, 11]))
+        first = build_controller(one, task, prior)  # a group feeds on pellets of its own, not the shot's drops
+        extra = {}
+        layer, _ = _behaviour_layer(one, species, first)
+        if spec.chase:
+            layer.rules.append(Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed))
+        runs.append(GroupRun(spec, one, species, task, school, layer, SchoolPoints(school), extra))
+    return runs
+
+
+def _write_groups(settings, caches: dict, cage, bar=None) -> dict:
+    """Write each group's cache as a shot of its own beside ``settings.out`` (group_path: the same kind of file,
+    by the same writer as the main shot); returns {name: [files, its shot first]}."""
+    written = {}
+    for spec in settings.groups:
+        one = spec.settings(settings, cage)
+        species = _check(one, need_prior=False)[0]
+        npz = one.out.suffix.lower() == ".npz"
+        rig = None if npz else build_rig(species)
+        instanced = uses_instancing(one) and species.kind == "fish"
+        if bar is not None:
+            bar.set_postfix_str(one.out.name)
+        written[spec.name] = _write_cache(one.out, caches[spec.name], species, rig, instanced)
+        if bar is not None:
+            bar.update(1)
+    return written
