@@ -20,6 +20,9 @@ SUBCOMMANDS = {
     "compare": "compare",
     "info": "info",
     "blender-addon": "blender_addon",
+    "train-detector": "train_detector",
+    "detect": "detect",
+    "evaluate-detector": "evaluate_detector",
     "sweep": "cbil_taichi.sweep.command",
 }
 

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
-    {"(package)", "errors", "precision", "progress", "runtime", "priors", "scenes", "species"},
+    {"(package)", "errors", "precision", "progress", "runtime", "priors", "scenes", "species", "detectors"},
     {"atomic", "metrics", "cli_support"},
     {"cache", "rundir", "weights"},
     {"rigs"},
@@ -19,7 +19,7 @@ LAYERS = [
     {"sim", "exporters"},
     {"controllers", "render"},
     {"env", "animate", "video", "behaviour"},
-    {"mvae"},
+    {"mvae", "detect"},
     {"learn"},
     {"shot"},
     {"shotfile"},

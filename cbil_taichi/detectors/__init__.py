@@ -1,0 +1,1 @@
+"""Shipped, trained fish detectors (.npz weights + .json metadata: docs/detector.md)."""
