@@ -23,6 +23,7 @@ SUBCOMMANDS = {
     "train-detector": "train_detector",
     "detect": "detect",
     "evaluate-detector": "evaluate_detector",
+    "synth": "synth",
     "sweep": "cbil_taichi.sweep.command",
 }
 
