@@ -44,7 +44,7 @@ def write_dataset(root: Path, clips: dict[str, int] | None = None, size: tuple[i
             name = f"c{n_clip:06d}"
             n_clip += 1
             centre = np.array([w, h]) * 0.5 + rng.uniform(-0.1, 0.1, 2) * (w, h)
-            pos = centre + rng.normal(0, body_length * 0.8, (fish, 2))
+            pos = centre + rng.normal(0, body_length * 1.6, (fish, 2))
             cats = np.ones(fish, int)
             if isolated_every and c % isolated_every == 0:
                 side = rng.choice([-1, 1], 2)

@@ -7,6 +7,10 @@ links no longer than ``MAX_LINK_BL`` body lengths), and the rule runs on those t
 background can only be the median of the clip's own K frames, and the rule, which needs 1 s, is cut to what a
 clip shows: the nearest other blob of the last frame farther than 4 body lengths.
 
+The segmenter's pixel sizes (opening, closing, smallest blob) are its defaults, tuned on test_B (fish 58 px
+long), scaled to the footage's body length (:func:`segmenter_sizes`): at half that scale a 3 x 3 opening would
+erase fish 4 px wide.
+
 Blob boxes have no score: every one is scored 1, so their precision and recall are one point and their AP the
 area under that point.
 """
@@ -21,6 +25,13 @@ from .isolation import DISTANCE_BL, isolated_mask, nearest_distances
 
 MAX_LINK_BL = 1.0
 BACKGROUND_FRAMES = 50
+SPATIAL_BL = 0.5
+
+
+def segmenter_sizes(body_length_px: float) -> dict[str, int]:
+    """BackgroundSegmenter's open_px, close_px and min_area_px for fish ``body_length_px`` long (module notes)."""
+    r = body_length_px / 58.0
+    return {"open_px": int(r >= 0.7), "close_px": max(1, round(2 * r)), "min_area_px": max(2, round(20 * r * r))}
 
 
 def blob_boxes(mask: np.ndarray, min_area_px: int) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +67,7 @@ def link_tracks(centroids: list[np.ndarray], max_link_px: float) -> tuple[np.nda
 
 
 def video_baseline(path, every: int, body_length_px: float, fps: float, classes: tuple[str, ...] = ("normal", "isolated"),
-                   max_frames: int | None = None, min_area_px: int = 20, progress=None) -> list[dict]:
+                   max_frames: int | None = None, progress=None) -> list[dict]:
     """COCO results of the baseline on every ``every``-th frame of a video (module notes)."""
     from ..video.io import iter_video
     from ..video.segment import BackgroundSegmenter
@@ -66,11 +77,12 @@ def video_baseline(path, every: int, body_length_px: float, fps: float, classes:
         count += 1
         if i % 4 == 0:
             sample.append(frame)
-    seg = BackgroundSegmenter(min_area_px=min_area_px, background_frames=BACKGROUND_FRAMES).fit(np.stack(sample))
+    sizes = segmenter_sizes(body_length_px)
+    seg = BackgroundSegmenter(background_frames=BACKGROUND_FRAMES, **sizes).fit(np.stack(sample))
     del sample
     boxes, cents = [], []
     for frame in iter_video(path, max_frames=max_frames):
-        b, c = blob_boxes(seg.apply(frame[None])[0], min_area_px)
+        b, c = blob_boxes(seg.apply(frame[None])[0], sizes["min_area_px"])
         boxes.append(b)
         cents.append(c)
         if progress is not None:
@@ -86,11 +98,15 @@ def video_baseline(path, every: int, body_length_px: float, fps: float, classes:
     return out
 
 
-def clip_baseline(clip: np.ndarray, body_length_px: float, min_area_px: int = 20) -> tuple[np.ndarray, np.ndarray]:
+def clip_baseline(clip: np.ndarray, body_length_px: float) -> tuple[np.ndarray, np.ndarray]:
     """(boxes [n, 4], isolated [n] bool) of the baseline on one synthetic clip's last frame (module notes)."""
+    import cv2
+
     from ..video.segment import BackgroundSegmenter
 
-    seg = BackgroundSegmenter(min_area_px=min_area_px, background_frames=len(clip)).fit(clip)
-    boxes, cents = blob_boxes(seg.apply(clip[-1:])[0], min_area_px)
+    k = max(3, int(round(SPATIAL_BL * body_length_px)) | 1)
+    sizes = segmenter_sizes(body_length_px)
+    seg = BackgroundSegmenter(**sizes).fit(cv2.medianBlur(clip[-1], k)[None])
+    boxes, cents = blob_boxes(seg.apply(clip[-1:])[0], sizes["min_area_px"])
     near = nearest_distances(cents[None])[0] if len(cents) else np.zeros(0)
     return boxes, near > DISTANCE_BL * body_length_px
