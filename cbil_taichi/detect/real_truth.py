@@ -8,9 +8,9 @@ rectangle: a fish's outline reaches farthest along its axis (snout and tail tip)
 overstate a turned fish's box by up to W / sqrt(2).
 
 Body measurements on test_B (benchmarks/measure_zebrafish_body.py: darkness profiles against the temporal-median
-background across and along 44 isolated, swimming fish in 12 frames, no segmentation): full width at half the
+background across and along 49 lone, swimming fish in 12 frames, no segmentation): full width at half the
 peak darkness 9.0 px (interquartile 8.5-9.2) = 0.155 body lengths; length at half darkness 57 px (the track
-file's body length is 58); the body's half-darkness centre lies 6.2 px (0.11 BL) behind the tracked point
+file's body length is 58); the body's half-darkness centre lies 6.5 px (0.11 BL) behind the tracked point
 (idtracker.ai tracks the blob's centroid, which the wide, dark head pulls forward).
 
 Headings come from the velocity over +-``HEADING_FRAMES`` frames; where the fish moves slower than

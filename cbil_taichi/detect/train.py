@@ -42,7 +42,7 @@ from .predict import input_scale, predict
 CHECKPOINT_FORMAT = "cbil-detector-train"
 LOG_FIELDS = ["epoch", "step", "seconds", "loss", "heat", "size", "offset", "val_precision", "val_recall",
               "val_mAP50"]
-VAL_CLIPS = 200  # validation clips scored at each epoch's end (the final figures use all)
+VAL_CLIPS = 40  # validation clips scored at each epoch's end (the final figures use all)
 WARMUP_STEPS = 100
 DEFAULT_THRESHOLD = 0.3
 
