@@ -5,8 +5,8 @@
 
 * detect: frames per second of the whole path of `cbil detect` (decode, resize to the detector's scale, K-frame
   clip, network, peaks) over the first ``--frames`` frames of test_B.avi (1160 x 938), and of the network alone
-  on those inputs; the peer in the same run is the detector-free baseline's per-frame work (BackgroundSegmenter
-  .apply + blob boxes on the same frames).
+  on those inputs; the peer in the same run is the detector-free baseline's per-frame work on the same frames
+  (decoding, BackgroundSegmenter.apply, blob boxes; its background, fitted once beforehand, is not timed).
 * training (with ``--data``, a `cbil synth` dataset): seconds per step of ``--batch`` crops (data loading and
   augmentation included) over ``--steps`` steps after a warm-up, and the epoch of the dataset that follows
   (one pass over its training clips); the peer is the same steps' forward passes alone.
@@ -56,7 +56,7 @@ def bench_detect(detector, video, frames: int) -> dict:
     sizes = segmenter_sizes(58.0)
     seg = BackgroundSegmenter(**sizes).fit(raw[:: max(1, len(raw) // 50)])
     t0 = time.perf_counter()
-    for f in raw:
+    for f in iter_video(video, max_frames=frames):  # decoding included, as in the detector's path
         blob_boxes(seg.apply(f[None])[0], sizes["min_area_px"])
     base = len(raw) / (time.perf_counter() - t0)
     return {"frames": n, "detect_fps": whole, "network_fps": net, "baseline_fps": base,

@@ -48,12 +48,14 @@ def _fmt(value, ci) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    """Markdown table of evaluation rows (each with method, data and an evaluate() result)."""
-    lines = ["| method | data | class | images | boxes | precision | recall | mAP50 | mAP50-95 |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    """Markdown table of evaluation rows (each with method, data and an evaluate() result); ``found``: the boxes
+    scored at least the threshold (for a class without ground truth, its false alarms)."""
+    lines = ["| method | data | class | images | boxes | found | precision | recall | mAP50 | mAP50-95 |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ci = r.get("ci95") or {}
         lines.append(f"| {r['method']} | {r['data']} | {r['category']} | {r['images']} | {r['instances']} | "
+                     f"{r['detections']} | "
                      + " | ".join(_fmt(r[k], ci.get(k)) for k in ("precision", "recall", "mAP50", "mAP50_95")) + " |")
     return "\n".join(lines) + "\n"
 

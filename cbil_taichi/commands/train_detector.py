@@ -29,6 +29,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--symmetry", choices=("d4", "flip", "none"), default="d4",
                         help="random symmetries of the training crops: d4 (mirror and quarter turns, top views; "
                              "default), flip (mirror only, side views), none")
+    parser.add_argument("--camera-motion", type=float, default=0.0, metavar="BL",
+                        help="train for a moving camera: clips pan by up to this many body lengths a frame "
+                             "(default 0: a fixed camera)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (default: torch's)")
 
@@ -36,8 +39,8 @@ def add_arguments(parser) -> None:
 def command_line(args) -> str:
     """The command as it could be retyped."""
     words = ["cbil", "train-detector", "--data", args.data, "--out", args.out]
-    for flag in ("epochs", "batch", "crop", "steps_per_epoch", "lr", "width", "input_body_length", "symmetry", "seed",
-                 "threads"):
+    for flag in ("epochs", "batch", "crop", "steps_per_epoch", "lr", "width", "input_body_length", "symmetry",
+                 "camera_motion", "seed", "threads"):
         value = getattr(args, flag)
         if value is not None:
             words += ["--" + flag.replace("_", "-"), str(value)]
@@ -52,8 +55,8 @@ def run(args) -> int:
         raise UserError(f"--seed {args.seed}: use a seed >= 0")
     settings = TrainSettings(data=Path(args.data), out=Path(args.out), epochs=args.epochs, batch=args.batch,
                              lr=args.lr, crop=args.crop, width=args.width, input_body_length_px=args.input_body_length,
-                             symmetry=args.symmetry, steps_per_epoch=args.steps_per_epoch, seed=args.seed,
-                             resume=args.resume, threads=args.threads, command=command_line(args),
+                             symmetry=args.symmetry, camera_motion_bl=args.camera_motion,
+                             steps_per_epoch=args.steps_per_epoch, seed=args.seed, resume=args.resume, threads=args.threads, command=command_line(args),
                              progress=not args.quiet)
     train(settings)
     return 0

@@ -5,8 +5,9 @@ the training samples drawn from it.
 ``clip_files`` under ``ds/images/<split>/``; :func:`load_split` checks everything before any training starts
 (files present, PNG sizes as declared, every annotation on an image, inside it, of a declared category) and
 raises one-line UserErrors. :class:`Augment` turns a clip and its boxes into a training sample at the network's
-scale: a random crop, a random scale about the nominal one, the top view's symmetries, and photometric changes
-(gain, level, noise, blur) so that a detector trained on rendered clips meets real footage's contrast.
+scale: a random crop, a random scale about the nominal one, the top view's symmetries, optionally a camera that
+pans across the clip, and photometric changes (gain, level, noise, blur) so that a detector trained on rendered
+clips meets real footage's contrast.
 """
 
 from __future__ import annotations
@@ -195,6 +196,10 @@ class Augment:
     symmetry: str = "d4"
     photometric: bool = True
     min_visible: float = 0.3
+    camera_motion: float = 0.0
+    """Largest drift of the camera between two frames of a clip, in dataset px (0: a fixed camera): each clip's
+    earlier frames are shifted along a random straight pan ending at the last frame, so that the network does not
+    learn that only fish move."""
 
     def __call__(self, clip: np.ndarray, boxes: np.ndarray, classes: np.ndarray,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,11 +210,18 @@ class Augment:
         x0 = rng.uniform(min(0.0, w - side), max(0.0, w - side))
         y0 = rng.uniform(min(0.0, h - side), max(0.0, h - side))
         # crop and scale in one warp; outside the frame: the frame's median level
-        m = np.array([[s, 0, -x0 * s], [0, s, -y0 * s]], np.float32)
+        pan = np.zeros(2)
+        if self.camera_motion > 0:
+            r, a = self.camera_motion * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+            pan = r * np.array([np.cos(a), np.sin(a)])
         fill = float(np.median(clip[-1, ::8, ::8]))
-        out = np.stack([cv2.warpAffine(f, m, (self.crop, self.crop), flags=cv2.INTER_AREA if s < 1 else
-                                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
-                        for f in clip]).astype(np.float32) / 255.0
+        frames = []
+        for j, f in enumerate(clip):
+            dx, dy = pan * (j - (k - 1))  # the last frame, the labelled one, stays where it is
+            m = np.array([[s, 0, -(x0 + dx) * s], [0, s, -(y0 + dy) * s]], np.float32)
+            frames.append(cv2.warpAffine(f, m, (self.crop, self.crop), flags=cv2.INTER_AREA if s < 1 else
+                                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=fill))
+        out = np.stack(frames).astype(np.float32) / 255.0
         b = np.asarray(boxes, np.float64).reshape(-1, 4).copy()
         b[:, :2] = (b[:, :2] - (x0, y0)) * s
         b[:, 2:] *= s

@@ -59,6 +59,7 @@ class TrainSettings:
     width: int = 16
     input_body_length_px: float = 24.0
     symmetry: str = "d4"
+    camera_motion_bl: float = 0.0
     steps_per_epoch: int | None = None
     seed: int = 0
     resume: bool = False
@@ -69,7 +70,7 @@ class TrainSettings:
     def identity(self) -> dict[str, Any]:
         """What --resume must find unchanged."""
         return {k: getattr(self, k) for k in ("batch", "lr", "weight_decay", "crop", "width", "input_body_length_px",
-                                              "symmetry", "steps_per_epoch", "seed")}
+                                              "symmetry", "camera_motion_bl", "steps_per_epoch", "seed")}
 
 
 def validate(s: TrainSettings) -> None:
@@ -88,6 +89,8 @@ def validate(s: TrainSettings) -> None:
         raise UserError(f"--input-body-length {s.input_body_length_px}: give a positive length in px such as 24")
     if s.symmetry not in SYMMETRIES:
         raise UserError(f"--symmetry {s.symmetry}: choose one of {', '.join(SYMMETRIES)}")
+    if not (0.0 <= s.camera_motion_bl < 10.0):
+        raise UserError(f"--camera-motion {s.camera_motion_bl}: give a drift in body lengths per frame, 0 to 10")
     if s.steps_per_epoch is not None and s.steps_per_epoch < 1:
         raise UserError(f"--steps-per-epoch {s.steps_per_epoch}: use at least 1")
 
@@ -215,7 +218,8 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     n = len(train_split)
     steps_per_epoch = s.steps_per_epoch or max(1, n // s.batch)
     total = s.epochs * steps_per_epoch
-    augment = Augment(scale=s.input_body_length_px / train_split.body_length_px, crop=s.crop, symmetry=s.symmetry)
+    augment = Augment(scale=s.input_body_length_px / train_split.body_length_px, crop=s.crop, symmetry=s.symmetry,
+                      camera_motion=s.camera_motion_bl * train_split.body_length_px)
     live = _Live(model, train_split.body_length_px, train_split.frame_interval_s)
     val_idx = np.linspace(0, len(val_split) - 1, min(VAL_CLIPS, len(val_split))).round().astype(int) \
         if val_split else None
