@@ -144,6 +144,24 @@ def test_baseline_boxes_and_isolation_on_a_drawn_clip():
     assert tracks.shape == (3, 3, 2) and ids[1].tolist() == [1, 0] and ids[2].tolist() == [2]
 
 
+def test_augmented_boxes_follow_the_fish_of_the_last_frame():
+    from cbil_taichi.detect.dataset import Augment
+
+    clip = np.full((3, 90, 120), 200, np.uint8)
+    clip[:, 30:36, 50:80] = 40   # a 30 x 6 px "fish" at x 50, y 30, the same in every frame
+    box = np.array([[50.0, 30.0, 30.0, 6.0]])
+    aug = Augment(scale=1.0, crop=128, scale_jitter=0.0, photometric=False, camera_motion=8.0)
+    moved = 0
+    for seed in range(8):
+        out, b, c = aug(clip, box, np.array([1]), np.random.default_rng(seed))
+        ys, xs = np.nonzero(out[-1] < 0.5)
+        assert len(b) == 1 and c.tolist() == [1]
+        assert np.allclose(b[0], [xs.min(), ys.min(), xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min()], atol=1.0)
+        first = np.argwhere(out[0] < 0.5).mean(axis=0) - np.argwhere(out[-1] < 0.5).mean(axis=0)
+        moved += np.hypot(*first) > 1.0   # the camera panned: the fish sits elsewhere in the first frame
+    assert moved >= 4
+
+
 # -- a tiny detector ------------------------------------------------------------------------------------------------
 
 
