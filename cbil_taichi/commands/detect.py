@@ -61,6 +61,20 @@ def draw_boxes(frame: np.ndarray, boxes: np.ndarray, classes: np.ndarray, scores
     return out
 
 
+def footage_body_length(detector, width: int, height: int) -> tuple[float, str]:
+    """The body length in px of footage of this size, and where it comes from: the scene the detector's dataset
+    filmed when the footage has that scene's frame size (the scene's own video), else the body length of the
+    detector's training images."""
+    from ..video.scene import builtin_scenes, load_scene
+
+    name = ((detector.meta.get("dataset") or {}).get("info") or {}).get("scene")
+    if name in builtin_scenes():
+        scene = load_scene(name)
+        if tuple(scene.frame_size) == (width, height):
+            return scene.body_length_px, f"scene {name}'s"
+    return detector.train_body_length_px, "the training images'"
+
+
 def _even(frame: np.ndarray) -> np.ndarray:
     h, w = frame.shape[:2]
     return frame[: h - h % 2, : w - w % 2]
@@ -95,7 +109,11 @@ def run(args) -> int:
     source = open_source(args.input, args.fps)
     if args.threads:
         torch.set_num_threads(args.threads)
-    scale = input_scale(detector, args.body_length_px)
+    if args.body_length_px is None:
+        body, origin = footage_body_length(detector, source.width, source.height)
+    else:
+        body, origin = args.body_length_px, "--body-length-px"
+    scale = input_scale(detector, body)
     step = frame_step(detector.frame_interval_s, source.fps)
     size = (max(1, round(source.width * scale)), max(1, round(source.height * scale)))
 
@@ -138,6 +156,7 @@ def run(args) -> int:
         tmp.write_text(json.dumps(results, indent=None) + "\n")
     per_class = ", ".join(f"{n} {k}" for n, k in zip(names, counts) if k) or "none"
     print(f"wrote {out}: {len(results)} boxes in {processed} frames of {source.width}x{source.height} px "
-          f"({per_class}; score >= {score:g}; network input {size[0]}x{size[1]} px, frames {step} apart) at "
+          f"({per_class}; score >= {score:g}; fish {body:g} px long ({origin}), network input {size[0]}x{size[1]} "
+          f"px, frames {step} apart) at "
           f"{processed / max(seconds, 1e-9):.1f} frames/s{video_note}")
     return 0
