@@ -117,5 +117,6 @@ def test_the_readme_python_example_runs_as_written(tmp_path):
 
 
 def test_the_readme_stays_user_documentation_sized():
+    # 240 since shot files and fish detection joined the product, each with one results table
     lines = (ROOT / "README.md").read_text().splitlines()
-    assert len(lines) <= 220, f"README.md has {len(lines)} lines; move history and detail to docs/"
+    assert len(lines) <= 240, f"README.md has {len(lines)} lines; move history and detail to docs/"
