@@ -8,7 +8,8 @@ switched off, and the transition made abrupt (blend 0). Checks (issue 25's): str
 >= 0.8 and median distance to the path under half its (full) width; milling (after its blend): circling fraction >= 0.8;
 no fish's head, middle or tail inside an obstacle in any frame (the distance grid; trimesh ``contains`` on 12
 random frames); the predator: at most 5 % of the fish within the flight distance in any frame, the median
-nearest-neighbour distance back within 20 % of its value before the pass within 5 s after it; the transition:
+nearest-neighbour distance back within 20 % of its value before the pass within 5 s after it (where it left
+that band during the pass); the transition:
 p99 of the step-to-step change in turning rate and speed during the blend at most 1.5 times the segments'.
 Exit 1 if the shot fails a check or a control passes all of those it must fail.
 """
@@ -88,7 +89,8 @@ def checks(settings, cache) -> dict:
         centres = np.array([path(x)[:3] for x in t])
         alert = p.alert_distance if p.alert_distance is not None else 2 * p.flight_distance
         stats = predator_statistics(pos, fps, cache.body_lengths, centres, p.radius, p.flight_distance, alert)
-        out[f"predator {i}"] = {**stats, "pass": stats["inside_share"] <= 0.05 and stats["recovered"]}
+        # a school that never opened beyond the 20 % band has nothing to recover from: only the share counts then
+        out[f"predator {i}"] = {**stats, "pass": stats["inside_share"] <= 0.05 and stats["recovered"] is not False}
     return out
 
 

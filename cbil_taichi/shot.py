@@ -695,6 +695,7 @@ def _check(settings: ShotSettings, need_prior: bool = True):
             obstacle.plane()
         else:
             obstacle.parts()
+    obstacle_set(settings, shot_cage(settings, species), species)  # the fill check, before anything is written
     check_food(settings, species)
     for seg in settings.schedule[1:]:  # the first is the shot's own task and controller, checked above
         if seg.controller == "learned":
@@ -781,12 +782,23 @@ def _shot_school(settings: ShotSettings, species: SpeciesConfig, task: TaskConfi
 
 
 def obstacle_grid(settings: ShotSettings, cage: CageConfig, species: SpeciesConfig):
-    """The shot's obstacles as (sim.obstacles.ObstacleSet, ObstacleField), or (None, None) without any: the static
-    meshes in one grid, each moving one in a grid of its own, floor planes; a set that fills the cage (at the
-    first frame) is refused. The field's clock starts at -preroll."""
-    if not settings.obstacles:
+    """The shot's obstacles as (sim.obstacles.ObstacleSet, ObstacleField), or (None, None) without any (see
+    ``obstacle_set``). The field's clock starts at -preroll."""
+    obstacles = obstacle_set(settings, cage, species)
+    if obstacles is None:
         return None, None
-    from .sim.obstacles import MovingObstacle, ObstacleField, ObstacleSet, SignedDistanceGrid
+    from .sim.obstacles import ObstacleField
+
+    return obstacles, ObstacleField(obstacles, start_time=-float(settings.preroll))
+
+
+def obstacle_set(settings: ShotSettings, cage: CageConfig, species: SpeciesConfig):
+    """The shot's obstacles as one sim.obstacles.ObstacleSet (the static meshes in one grid, each moving one in a
+    grid of its own, floor planes; grids cached by content), or None; a set that fills the cage at the first frame
+    is refused. No Taichi: checked before anything runs or is written."""
+    if not settings.obstacles:
+        return None
+    from .sim.obstacles import MovingObstacle, ObstacleSet, SignedDistanceGrid
 
     static, moving, planes = [], [], []
     for spec in settings.obstacles:
@@ -806,7 +818,7 @@ def obstacle_grid(settings: ShotSettings, cage: CageConfig, species: SpeciesConf
     if len(probe) and np.mean(obstacles.contains(probe)) > MAX_OBSTACLE_SHARE:
         raise UserError(f"the obstacles fill {100 * np.mean(obstacles.contains(probe)):.0f} % of the cage: no water "
                         "is left for the school; scale them down or widen the volume")
-    return obstacles, ObstacleField(obstacles, start_time=-float(settings.preroll))
+    return obstacles
 
 
 def _on_path(school, settings: ShotSettings, species: SpeciesConfig) -> None:
@@ -996,6 +1008,8 @@ def _start_groups(settings, cage, field, prey) -> list:
         school = _shot_school(one, species, task, cage, own_field)
         if spec.start_position is not None:
             gather(school, np.asarray(spec.start_position, np.float64), np.random.default_rng([spec.seed, 11]))
+            if own_field is not None:
+                _out_of_obstacles(school, own_field)
         first = build_controller(one, task, prior)  # a group feeds on pellets of its own, not the shot's drops
         extra = {}
         layer, _ = _behaviour_layer(one, species, first)

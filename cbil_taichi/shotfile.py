@@ -148,6 +148,8 @@ def _schedule(items, where: str, base: Path, path_names=frozenset()) -> list[Sch
         direction = item.get("direction", "clockwise")
         if direction not in ("clockwise", "counterclockwise"):
             raise UserError(f"{label} direction = {direction!r}: give \"clockwise\" or \"counterclockwise\"")
+        if n == 1 and "seed" in item:
+            raise UserError(f"{label} seed: the first segment runs on the shot's (or group's) seed; set that one")
         seed = item.get("seed", n - 1)  # the first segment's controller runs on the shot's seed
         if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
             raise UserError(f"{label} seed = {seed!r}: give a whole number >= 0")
@@ -308,7 +310,7 @@ def _groups(items, where: str, base: Path, path_names, shot_seed: int) -> list:
         seed = item.get("seed", shot_seed + n)
         if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
             raise UserError(f"{label} seed = {seed!r}: give a whole number >= 0")
-        one = {k: v for k, v in item.items() if k in SEGMENT_FIELDS}
+        one = {k: v for k, v in item.items() if k in SEGMENT_FIELDS and k != "seed"}  # seed: the group's own
         if "schedule" in item and one:
             raise UserError(f"{label}: give {next(iter(one))} in its [[group.schedule]] tables, or drop the schedule")
         if "schedule" not in item and "behaviour" not in item:
@@ -427,12 +429,11 @@ def _mesh_obstacle(item: dict, label: str, base: Path) -> ObstacleSpec:
     if not mesh.is_file():
         raise UserError(f"{label} mesh {mesh} does not exist; check the path (relative to the shot file)")
     position = item.get("position", [0.0, 0.0, 0.0])
-    if not (isinstance(position, list) and len(position) == 3 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in position)):
+    if _rows([position], 3) is None:
         raise UserError(f"{label} position = {position!r}: give [x, y, z] in metres")
     scale = _number(item, "scale", 1.0, label, low=1e-9)
     yaw = item.get("yaw_deg", 0.0)
-    if not isinstance(yaw, (int, float)) or isinstance(yaw, bool):
+    if not isinstance(yaw, (int, float)) or isinstance(yaw, bool) or not np.isfinite(yaw):
         raise UserError(f"{label} yaw_deg = {yaw!r}: give a number of degrees")
     keys, loop = _obstacle_keys(item, label)
     return ObstacleSpec(mesh, tuple(float(v) for v in position), scale, float(yaw), keys=keys, loop=loop)

@@ -78,6 +78,10 @@ BAD = {
     "path without points": (SHOT.format(second="alignment", extra="") + "\n[path]\nspeed = 1\n", "points: give at least two"),
     "moving circling centre": (SHOT.format(second="circling", extra="target = [[0, 0, -4, 0], [4, 2, -4, 0]]"),
                                "circling goes round the cage's centre"),
+    "seed on the first segment": (SHOT.replace('start = 0\n', 'start = 0\nseed = 4\n', 1).format(second="alignment", extra=""),
+                                  "the first segment runs on the shot's"),
+    "nan obstacle position": (SHOT.format(second="alignment", extra="") + '\n[[obstacle]]\nmesh = "s.toml"\n'
+                              'position = [nan, 0, 0]\n', "position = [nan"),
     "bad target": (SHOT.format(second="aggregation", extra="target = [[0, 0, -4]]"), "target: give rows"),
 }
 DROP = "\n[[food]]\ntime = 1\nposition = [0, 0, 0]\ncount = 10\n"

@@ -45,30 +45,34 @@ def predator_statistics(positions, fps: float, body_length, centres, radius: flo
 
     ``inside_share``: the largest share of fish within the flight distance of its surface in any frame. The pass
     lasts while any fish is within the alert distance; ``nn_before`` is the school's median nearest-neighbour
-    distance (body lengths) over the ``before_s`` before it, ``recovery_s`` the time after it until the median
-    (over 1 s) is back within ``tolerance`` of that (inf if never); ``recovered`` if within ``recover_within_s``.
+    distance (body lengths) over the ``before_s`` before it; ``opened`` whether its 1 s mean left the
+    ``tolerance`` band round that during the pass; ``recovery_s`` the time after the pass until it is back in the
+    band (inf if never); ``recovered`` whether that is within ``recover_within_s``, None when the school never
+    opened (nothing to recover from: the check does not apply).
     """
     positions = np.asarray(positions, np.float64)
     d = np.linalg.norm(positions - np.asarray(centres, np.float64)[:, None, :], axis=2) - radius
     inside = (d < flight_distance).mean(axis=1)
     alerted = np.flatnonzero((d < alert_distance).any(axis=1))
     out = {"inside_share": float(inside.max()), "pass_start_s": None, "pass_end_s": None, "nn_before": None,
-           "recovery_s": float("inf"), "recovered": False}
+           "opened": None, "recovery_s": float("inf"), "recovered": False}
     if len(alerted) == 0:
         return out
     first, last = int(alerted[0]), int(alerted[-1])
     nn = np.median(nearest_neighbour_distance(positions, body_length), axis=1)
     window = max(1, int(round(fps)))
-    smooth = np.convolve(nn, np.ones(window) / window, mode="same")
+    padded = np.pad(nn, (window // 2, window - 1 - window // 2), mode="edge")  # no zeros pulled in at the ends
+    smooth = np.convolve(padded, np.ones(window) / window, mode="valid")
     before = nn[max(0, first - int(round(before_s * fps))):first]
     out.update(pass_start_s=first / fps, pass_end_s=last / fps)
     if len(before) == 0:
         return out
     ref = float(np.median(before))
+    opened = bool(np.any(np.abs(smooth[first:last + 1] - ref) > tolerance * ref))
     back = np.flatnonzero(np.abs(smooth[last:] - ref) <= tolerance * ref)
     if len(back):
         out["recovery_s"] = float(back[0] / fps)
-    out.update(nn_before=ref, recovered=out["recovery_s"] <= recover_within_s)
+    out.update(nn_before=ref, opened=opened, recovered=out["recovery_s"] <= recover_within_s if opened else None)
     return out
 
 

@@ -144,7 +144,7 @@ def run(args) -> int:
         from ..exporters.video import write_video
 
         even = (source.width - source.width % 2, source.height - source.height % 2)
-        fps = (source.fps or 10.0) / args.every
+        fps = (source.fps or 1.0 / detector.frame_interval_s) / args.every  # an image folder: one interval apart
         result = write_video(preview, frames_with_boxes(), fps, even)
         video_note = f"; wrote {result.path}" + (f" ({result.fallback_reason})" if result.fallback_reason else "")
     else:

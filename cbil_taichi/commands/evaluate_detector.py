@@ -34,7 +34,7 @@ def add_arguments(parser) -> None:
                         help="the detector's score threshold for precision and recall (default: its own)")
     parser.add_argument("--bootstrap", type=non_negative_int, default=1000,
                         help="bootstrap resamples of the images for the intervals (default 1000; 0: none)")
-    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="bootstrap seed (default 0)")
     parser.add_argument("--out", help="write the figures as JSON")
     parser.add_argument("--table", help="write the table as Markdown")
     parser.add_argument("--max-frames", type=positive_int, default=None, help="read at most this many video frames")

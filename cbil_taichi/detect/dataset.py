@@ -126,6 +126,15 @@ def load_split(root: str | Path, split: str) -> ClipSplit:
         except (KeyError, TypeError, ValueError):
             raise UserError(f"{ann_path}: info.{key} is missing or not a positive number; {_FIX}") from None
     k = int(info["frames"])
+    try:
+        return _read_split(data, info, k, ann_path, root, split)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise UserError(f"{ann_path}: a category, image or annotation lacks a field or has a malformed one "
+                        f"({type(exc).__name__}: {exc}); {_FIX}") from None
+
+
+def _read_split(data: dict, info: dict, k: int, ann_path: Path, root: Path, split: str):
+    """The body of load_split: the COCO file's images and boxes checked against the PNGs."""
     cats = sorted(data["categories"], key=lambda c: c["id"])
     cat_index = {c["id"]: i for i, c in enumerate(cats)}
     images = data["images"]

@@ -155,7 +155,8 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
     out = Path(s.out)
     train_split = load_split(s.data, "train")
     val_split = None
-    if (Path(s.data) / "annotations" / "val.json").is_file():
+    val_path = Path(s.data) / "annotations" / "val.json"
+    if val_path.is_file() and _lists_images(val_path):  # `cbil synth --val 0` (or a few clips) writes an empty one
         val_split = load_split(s.data, "val")
         if val_split.categories != train_split.categories or val_split.frames != train_split.frames:
             raise UserError(f"{s.data}: the val split's categories or frame count differ from the train split's; "
@@ -179,8 +180,9 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
         if diffs:
             raise UserError(f"--resume: the run in {out} differs in {', '.join(diffs)}; resume it with its own "
                             f"settings and data, or choose another --out")
-    elif meta_path.exists():
+    elif meta_path.exists() and (out / "checkpoint.json").is_file():
         raise UserError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    # a run.json without a checkpoint: a run stopped in its first epoch, started again from scratch here
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -295,3 +297,11 @@ def train(s: TrainSettings, log: Callable[[str], None] = lambda m: print(m, file
         + (f"; val (fish, IoU 0.5, score >= {meta['score_threshold']:g}): precision {v['precision'] or 0:.3f}, "
            f"recall {v['recall'] or 0:.3f}, mAP50 {v['mAP50'] or 0:.3f}" if v else ""))
     return meta
+
+
+def _lists_images(path: Path) -> bool:
+    """Whether the COCO file at ``path`` lists any image (an unreadable one counts: load_split says why)."""
+    try:
+        return bool(json.loads(path.read_text()).get("images"))
+    except (OSError, ValueError, AttributeError):
+        return True
