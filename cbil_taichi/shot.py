@@ -437,15 +437,18 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     from .progress import progress_bar
 
     bar = progress_bar(1 + len(group_caches) + (settings.preview is not None), unit="file", desc="export")
-    written = []
-    if settings.groups:
-
+    written, groups_written = [], {}
+    if settings.groups:  # first: the shot's USD references their files
         groups_written = _write_groups(settings, group_caches, shot_cage(settings, species), bar)
         written += [p for files in groups_written.values() for p in files]
     bar.set_postfix_str(out.name)
-    written = _write_cache(out, cache, species, rig, instanced, sets=_sets(settings),
-                           groups=[(name, files[0]) for name, files in groups_written.items()]
-                           if settings.groups else ()) + written
+    try:
+        written = _write_cache(out, cache, species, rig, instanced, sets=_sets(settings),
+                               groups=[(name, files[0]) for name, files in groups_written.items()]) + written
+    except BaseException:
+        for path in written:  # no group files left behind by a shot that was not written
+            Path(path).unlink(missing_ok=True)
+        raise
     bar.update(1)
     if settings.preview is not None:
         from .exporters.preview import write_preview
