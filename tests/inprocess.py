@@ -48,3 +48,13 @@ def run_cbil(*args) -> subprocess.CompletedProcess:
     from cbil_taichi.cli import _main
 
     return _run(_main, args)
+
+
+def assert_refused_in_one_line(shot_file, out, message: str) -> None:
+    """`cbil simulate shot_file --out out` exits 2 with one line containing ``message`` and writes no shot* file
+    beside ``out``."""
+    result = run_cbil("simulate", shot_file, "--out", out)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert not out.exists() and not list(out.parent.glob("shot*"))

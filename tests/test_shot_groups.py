@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from inprocess import ROOT, run_cbil
+from inprocess import ROOT, assert_refused_in_one_line, run_cbil
 
 SHOT = """
 [shot]
@@ -134,12 +134,7 @@ BAD = {
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_groups_get_one_line_exit_2_and_write_nothing(tmp_path, case):
     text, message = BAD[case]
-    out = tmp_path / "shot.usda"
-    result = run_cbil("simulate", _shot(tmp_path, text=text), "--out", out)
-    assert result.returncode == 2, result.stdout + result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], result.stderr
-    assert not list(tmp_path.glob("shot*"))
+    assert_refused_in_one_line(_shot(tmp_path, text=text), tmp_path / "shot.usda", message)
 
 
 def test_the_shark_group_example_reads():

@@ -90,7 +90,8 @@ def body_points(positions, orientations, body_lengths) -> np.ndarray:
 def transition_smoothness(turn_rates, speeds, fps: float, start: float, blend: float, around_s: float = 4.0) -> dict:
     """The 99th percentile of the step-to-step change in turning rate and in speed in a blend starting at
     ``start`` (s) over ``max(blend, 2 s)``, against the same in the ``around_s`` before and after it:
-    {"turning": (during, around, ratio), "speed": (...)}. The issue's bound is a ratio of 1.5."""
+    {"turning": (during, around, ratio), "speed": (...)}. A smooth blend keeps both ratios at most 1.5
+    (docs/shots.md)."""
     span = max(blend, 2.0)
     t = np.arange(1, len(speeds)) / fps
     during = (t >= start) & (t < start + span)

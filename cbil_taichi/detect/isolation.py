@@ -1,4 +1,4 @@
-"""The `isolated` rule on tracks, fixed before any detector output was looked at (issue 26):
+"""The `isolated` rule on tracks, fixed before any detector output was looked at:
 
 a fish is isolated in a frame when its nearest other fish is farther than ``distance_bl`` body lengths (4) in
 every frame of a run of at least ``min_seconds`` (1 s) that contains the frame.
