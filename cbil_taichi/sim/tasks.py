@@ -61,7 +61,7 @@ class TaskState:
         sign = self.direction_sign.to_numpy()
         speed = self.target_speed.to_numpy()
         rank = self.rank.to_numpy()
-        respawned = self.owns_food and self.food.respawn
+        respawned = self.owns_food  # food of its own always respawns (no drop plan)
         food = self.food_pos.to_numpy().reshape(school.num_envs, self.num_food, 3) if respawned else None
         n = school.agents_per_env
         for e in e_all:
@@ -78,10 +78,8 @@ class TaskState:
         self.direction_sign.from_numpy(sign.astype(np.float32))
         self.target_speed.from_numpy(speed.astype(np.float32))
         self.rank.from_numpy(rank.astype(np.int32))
-        if respawned:
+        if respawned:  # a shot's dropped food (shared, not owned) is reset by its shot, never here
             self.food.place(food.reshape(-1, 3))
-        elif self.owns_food:
-            self.food.reset()
 
     # ------------------------------------------------------------------ goals
     @ti.func
@@ -217,11 +215,6 @@ class TaskState:
             raw = self.task.r_feed * self.fed[i]
             r = raw / self.task.r_feed
         return r
-
-    @ti.kernel
-    def step_food(self):
-        """Feeding in an animation: consume reached food and respawn it (one launch)."""
-        self.feed()
 
     @ti.func
     def feed(self):
