@@ -4,7 +4,9 @@
 
 The shot as `cbil simulate` runs it, then the same shot (same layout and seed) with: a do-nothing controller
 (zero actions for the whole shot), the path ignored (the path's steering weight 0), the predator response
-switched off, and the transition made abrupt (blend 0). Checks (issue 25's): streaming: median polarisation
+switched off, the transition made abrupt (blend 0), and the fish's speed variation off (the rule controllers then
+hold one speed exactly inside a segment, so that any change of speed in a blend is infinitely larger). Checks
+(docs/shots.md): streaming: median polarisation
 >= 0.8 and median distance to the path under half its (full) width; milling (after its blend): circling fraction >= 0.8;
 no fish's head, middle or tail inside an obstacle in any frame (the distance grid; trimesh ``contains`` on 12
 random frames); the predator: at most 5 % of the fish within the flight distance in any frame, the median
@@ -103,7 +105,8 @@ def controls(settings):
     return [("do-nothing controller", settings, ZeroController(), True, ("segment",)),
             ("path ignored", no_path, None, True, ("path",)),
             ("predator response off", settings, None, False, ("predator",)),
-            ("abrupt switch (blend 0)", abrupt, None, True, ("blend",))]
+            ("abrupt switch (blend 0)", abrupt, None, True, ("blend",)),
+            ("speed variation off", dataclasses.replace(settings, speed_variation=0.0), None, True, ("blend",))]
 
 
 def main() -> int:
@@ -122,7 +125,7 @@ def main() -> int:
     print(f"{args.shot}:")
     for name, row in shot.items():
         print(f"  {'PASS' if row['pass'] else 'FAIL'}  {name}: {_figures(row)}")
-        failed += [] if row["pass"] or name.startswith("blend") and "speed" in _failing(row) else [f"shot: {name}"]
+        failed += [] if row["pass"] else [f"shot: {name}"]
     for label, variant, controller, respond, must_fail in controls(settings):
         rows = checks(variant, run(variant, controller, respond))
         report[label] = rows
@@ -138,11 +141,6 @@ def main() -> int:
     for line in failed:
         print("NOT MET:", line)
     return 1 if failed else 0
-
-
-def _failing(row: dict) -> str:
-    """Which part of a blend row fails: 'speed', 'turning' or both."""
-    return " ".join(k[:-6] for k in ("turning_ratio", "speed_ratio") if row.get(k, 0) > 1.5)
 
 
 def _figures(row: dict) -> str:

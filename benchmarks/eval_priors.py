@@ -1,6 +1,7 @@
 """The priors table (README, docs/priors.md): every shipped motion prior against the rule controller and Boids on its task.
 
     python benchmarks/eval_priors.py [--episodes 10] [--seed 0] [--tasks T ...] [--precision bfloat16] [--priors-only]
+                                     [--priors P.npz ...]
 
 Each row is `cbil evaluate` (10 episodes of 50 fish x 20 s from seeded random layouts): the
 normalised task return (mean +- std over episodes), collisions per fish-minute and mean speed.
@@ -28,12 +29,13 @@ def main() -> None:
     ap.add_argument("--precision", default="float32", choices=("float32", "bfloat16"),
                     help="the priors' precision (bfloat16: what large schools run on AMX CPUs)")
     ap.add_argument("--priors-only", action="store_true", help="skip the rule and Boids rows")
+    ap.add_argument("--priors", nargs="+", type=Path, default=None, help="these prior files (default: every shipped one)")
     args = ap.parse_args()
     init_taichi()
     rows = []
     print("| task | species | controller | task return | collisions / fish-min | speed m/s |")
     print("|---|---|---|---:|---:|---:|")
-    for path in sorted(PRIORS.glob("*.npz")):
+    for path in args.priors or sorted(PRIORS.glob("*.npz")):
         if path.stem == "mvae":
             continue
         prior = load_prior(path)
@@ -44,7 +46,8 @@ def main() -> None:
         for direction in directions:
             task = TaskConfig(name=prior.metadata["task"], direction=direction)
             label = task.name + (f" ({direction})" if task.name == "circling" else "")
-            controllers = [("learned prior", prior_policy(prior, args.precision))]
+            controllers = [(f"learned prior{'' if args.priors is None else ' ' + str(path)}",
+                            prior_policy(prior, args.precision))]
             if not args.priors_only:
                 controllers += [("rules", controller_policy("rules")), ("boids", controller_policy("boids"))]
             for name, policy in controllers:

@@ -245,6 +245,12 @@ class ShotSettings:
     direction, so that the controller itself has to turn the school in."""
     preroll: float = 1.0
     """Seconds simulated before the first frame so that the school has settled."""
+    speed_variation: float = 0.0
+    """Each fish's speed wanders around its controller's by this standard deviation (a fraction, 0-0.5; 0: off,
+    the rule controllers then hold one speed exactly), over ``speed_variation_seconds`` (behaviour/rules.py
+    SpeedVariation)."""
+    speed_variation_seconds: float = 2.0
+    """The wander's correlation time, seconds."""
     mode: str | None = None
     """Birds: 'fly' or 'walk' in place of the species' own mode (the same birds on the ground)."""
     decision_period: int = 1
@@ -444,7 +450,8 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     bar.set_postfix_str(out.name)
     try:
         written = _write_cache(out, cache, species, rig, instanced, sets=_sets(settings),
-                               groups=[(name, files[0]) for name, files in groups_written.items()]) + written
+                               groups=[(name, files[0]) for name, files in groups_written.items()],
+                               obstacles=export_obstacles(settings, cache.num_frames, cache.fps)) + written
     except BaseException:
         for path in written:  # no group files left behind by a shot that was not written
             Path(path).unlink(missing_ok=True)
@@ -480,9 +487,11 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     return [Path(p) for p in written]
 
 
-def _write_cache(out: Path, cache, species: SpeciesConfig, rig, instanced: bool, sets=(), groups=()) -> list:
+def _write_cache(out: Path, cache, species: SpeciesConfig, rig, instanced: bool, sets=(), groups=(),
+                 obstacles=()) -> list:
     """Write ``cache`` to ``out`` by its extension (the point cache, instanced or skinned USD, glTF); ``sets`` and
-    ``groups`` ((name, file) of each group's shot) are referenced by a USD shot. Returns the files written."""
+    ``groups`` ((name, file) of each group's shot) are referenced by a USD shot, which also holds ``obstacles``
+    (exporters/usd.ObstacleMesh). Returns the files written."""
     ext = Path(out).suffix.lower()
     if ext == ".npz":
         from .exporters.points import write_point_cache
@@ -491,14 +500,16 @@ def _write_cache(out: Path, cache, species: SpeciesConfig, rig, instanced: bool,
     if instanced:
         from .exporters.usd_instanced import write_school_instanced_usd
 
-        return list(write_school_instanced_usd(out, cache, rig, swim=species.swim_params(), sets=sets, groups=groups))
+        return list(write_school_instanced_usd(out, cache, rig, swim=species.swim_params(), sets=sets, groups=groups,
+                                               obstacles=obstacles))
     if ext == ".glb":
         from .exporters.gltf import write_school_glb
 
         return list(write_school_glb(out, cache, rig, animate_rig(rig, cache, species)))
     from .exporters.usd import write_school_usd
 
-    return list(write_school_usd(out, cache, rig, animate_rig(rig, cache, species), sets=sets, groups=groups))
+    return list(write_school_usd(out, cache, rig, animate_rig(rig, cache, species), sets=sets, groups=groups,
+                                 obstacles=obstacles))
 
 
 def _sets(settings: ShotSettings) -> list:
@@ -506,6 +517,22 @@ def _sets(settings: ShotSettings) -> list:
     from .usd_set import set_info
 
     return [set_info(path) for path in settings.sets]
+
+
+def export_obstacles(settings: ShotSettings, frames: int, fps: float) -> list:
+    """The shot file's obstacle meshes (``[[obstacle]] mesh``) for a USD export (exporters/usd.ObstacleMesh): a
+    static one in the world, a keyed one in its own frame with its matrix at every frame. Obstacles from a USD set
+    come with the set's reference, and floor planes (infinite) are not written."""
+    from .exporters.usd import ObstacleMesh
+
+    out = []
+    for spec in settings.obstacles:
+        if not isinstance(spec, ObstacleSpec):
+            continue
+        for mesh, motion in spec.parts():
+            matrices = None if motion is None else np.stack([motion.matrix(k / fps) for k in range(frames)])
+            out.append(ObstacleMesh(spec.path.stem, np.asarray(mesh.vertices), np.asarray(mesh.faces), matrices))
+    return out
 
 
 def preview_scenery(settings: ShotSettings):
@@ -857,7 +884,7 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food
     from .behaviour.keyframes import Keyframes
     from .behaviour.layer import BehaviourLayer, Segment
     from .behaviour.paths import TargetSeek
-    from .behaviour.rules import PredatorFlight
+    from .behaviour.rules import PredatorFlight, SpeedVariation
 
     paths = {p.name: p for p in settings.paths}
 
@@ -881,7 +908,10 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food
                                 rules=segment_rules(seg)))
     rules = [PredatorFlight(p.path(), radius=p.radius, flight_distance=p.flight_distance,
                             alert_distance=p.alert_distance) for p in settings.predators]
-    layer = BehaviourLayer(segments, rules + list(extra_rules), start_time=-settings.preroll)
+    # first: fleeing fish sprint at top speed, and abnormal ones keep their own speed, whatever the wander
+    variation = [SpeedVariation(settings.speed_variation, settings.speed_variation_seconds, settings.seed)] \
+        if settings.speed_variation > 0 else []
+    layer = BehaviourLayer(segments, variation + rules + list(extra_rules), start_time=-settings.preroll)
     layer.name = " -> ".join(f"{s.name} ({s.controller.name})" for s in segments)
     points = {}
     for i, rule in enumerate(rules):

@@ -23,6 +23,9 @@ Layout of a shot written by :func:`write_school_usd` (``shot.usda``)::
                                         artist's USD set the shot was made with (:func:`reference_sets`)
       /groups/<name>                    with ``groups``: Xform referencing each group's own shot file (another
                                         school stepped with this one, written beside it: :func:`reference_groups`)
+      /obstacles/<name>                 with ``obstacles``: Xform (``xformOp:transform``, time-sampled at every
+        /mesh                           frame for a moving one) over a Mesh: the shot file's obstacle meshes
+                                        where the fish saw them (:func:`write_obstacles`)
 
 and of the rig asset (:func:`write_rig_asset`, ``shot_tuna_rig.usda``)::
 
@@ -53,6 +56,7 @@ No taichi or torch: numpy and pxr only.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from pathlib import Path
@@ -84,6 +88,8 @@ __all__ = [
     "shot_layer",
     "reference_sets",
     "reference_groups",
+    "ObstacleMesh",
+    "write_obstacles",
 ]
 
 ALLOWED_EXTENSIONS = (".usda", ".usdc", ".usd")
@@ -142,6 +148,7 @@ def write_school_usd(
     rig_file_name: str | None = None,
     sets: Sequence[Any] = (),
     groups: Sequence[tuple[str, Any]] = (),
+    obstacles: Sequence["ObstacleMesh"] = (),
 ) -> list[Path]:
     """Write the shot ``out_path`` and its rig asset beside it; return ``[shot, rig asset]``.
 
@@ -158,7 +165,8 @@ def write_school_usd(
     The rig asset is ``rig_file_name`` or :func:`rig_asset_name`; the shot references it as ``./<name>``.
     ``sets`` (usd_set.SetInfo) are the artist's sets the shot was made with, referenced lined up
     (:func:`reference_sets`); ``groups`` ((name, file) of each group's shot) are referenced under
-    /World/groups (:func:`reference_groups`).
+    /World/groups (:func:`reference_groups`); ``obstacles`` are written under /World/obstacles
+    (:func:`write_obstacles`).
     Both files are written to temporary names and renamed at the end (rig first, then shot): an error
     before the renames leaves no file behind and any previous shot and rig untouched.
     """
@@ -176,6 +184,7 @@ def write_school_usd(
     shot_layer = _build_shot_layer(cache, rig, skel_anim, fish_scope, point_width, f"./{rig_name}")
     reference_sets(shot_layer, sets, out_path)
     reference_groups(shot_layer, groups, out_path)
+    write_obstacles(shot_layer, obstacles)
     # Shot outermost: the inner (rig) rename happens first, and a failure anywhere removes both temp files.
     with atomic_path(out_path) as shot_tmp, atomic_path(rig_path) as rig_tmp:
         _export(rig_layer, rig_tmp, fmt)
@@ -485,6 +494,59 @@ def reference_groups(layer: Sdf.Layer, groups: Sequence[tuple[str, Any]], out_pa
     data = dict(layer.customLayerData)
     data["cbil"] = {**dict(data.get("cbil", {})), "groups": Vt.StringArray(listed)}
     layer.customLayerData = data
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ObstacleMesh:
+    """An obstacle of the shot for the export: a closed triangle mesh, ``vertices`` [V, 3] (metres) and ``faces``
+    [F, 3], in the world when ``matrices`` is None, else in its own frame placed at frame ``t`` by ``matrices[t]``
+    (4x4, world from local, column vectors; one per frame of the shot)."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    matrices: np.ndarray | None = None
+    color: tuple = (0.45, 0.42, 0.38)
+
+
+def write_obstacles(layer: Sdf.Layer, obstacles: Sequence[ObstacleMesh]) -> None:
+    """Write each obstacle under the shot's root prim as ``obstacles/<name>``: an Xform with ``xformOp:transform``
+    (identity for a static one, a time sample at every frame for a moving one) over a Mesh ``mesh`` (points,
+    triangles, extent, a grey ``primvars:displayColor``, no subdivision), so that the shot shows what the fish
+    swam around. Names are made valid and unique (rock, rock_1, ...)."""
+    if not obstacles:
+        return
+    root = layer.GetPrimAtPath(Sdf.Path("/" + layer.defaultPrim))
+    scope = _prim(root, "obstacles", "Xform")
+    frames = int(round(layer.endTimeCode - layer.startTimeCode)) + 1
+    used: set[str] = set()
+    for obstacle in obstacles:
+        name = base = _identifier(obstacle.name)
+        k = 0
+        while name in used:
+            k += 1
+            name = f"{base}_{k}"
+        used.add(name)
+        vertices = np.asarray(obstacle.vertices, np.float32).reshape(-1, 3)
+        faces = np.asarray(obstacle.faces, np.int32).reshape(-1, 3)
+        xform = _prim(scope, name, "Xform")
+        op = _attr(xform, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, Gf.Matrix4d(1.0))
+        _attr(xform, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]),
+              uniform=True)
+        if obstacle.matrices is not None:
+            matrices = np.asarray(obstacle.matrices, np.float64)
+            if matrices.shape != (frames, 4, 4):
+                raise ValueError(f"obstacle {obstacle.name}: {matrices.shape[0]} matrices for {frames} frames")
+            for t, m in enumerate(matrices):
+                layer.SetTimeSample(op.path, float(t), Gf.Matrix4d(*m.T.reshape(-1).tolist()))  # Gf: row vectors
+        mesh = _prim(xform, "mesh", "Mesh")
+        _attr(mesh, "points", Sdf.ValueTypeNames.Point3fArray, Vt.Vec3fArray.FromNumpy(vertices))
+        _attr(mesh, "faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray([3] * len(faces)))
+        _attr(mesh, "faceVertexIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray.FromNumpy(faces.reshape(-1)))
+        _attr(mesh, "extent", Sdf.ValueTypeNames.Float3Array, _extent(vertices))
+        _attr(mesh, "subdivisionScheme", Sdf.ValueTypeNames.Token, "none", uniform=True)
+        _attr(mesh, "primvars:displayColor", Sdf.ValueTypeNames.Color3fArray,
+              Vt.Vec3fArray([Gf.Vec3f(*map(float, obstacle.color))]), interpolation="constant")
 
 
 def _relative_asset(path: Any, out_path: Path) -> str:

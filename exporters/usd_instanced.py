@@ -58,7 +58,8 @@ from cbil_taichi.rigs.swim import SwimParams, segment_angles, swim_phase, yaw_qu
 
 from .usd import (_attr, _author_extra_points, _check_folder, _check_rig, _define_extra_points, _export,
                   _extent, _format_for, _identifier, _prim, _species_material, _wxyz_to_gf,
-                  finite_difference_velocities, reference_groups, reference_sets, shot_layer)
+                  finite_difference_velocities, reference_groups, reference_sets, shot_layer,
+                  write_obstacles)
 from .usd_material import bind_material, rig_vertex_colors
 
 if TYPE_CHECKING:
@@ -101,13 +102,15 @@ def write_school_instanced_usd(
     point_width: float = 0.02,
     sets: Sequence[Any] = (),
     groups: Sequence[tuple[str, Any]] = (),
+    obstacles: Sequence[Any] = (),
 ) -> list[Path]:
     """Write ``cache`` as one PointInstancer over baked swim poses of ``rig`` (module docstring); return ``[shot]``.
 
     ``swim`` is the swim cycle the poses and phases come from (the skeletal export's default). Frame
     ``t`` is time code ``t`` at ``cache.fps``; ``cache.extra_points`` become ``UsdGeom.Points`` with
     width ``point_width``. Format by extension (``.usda``, ``.usdc``, ``.usd`` = crate); the file is
-    written to a temporary name and renamed at the end.
+    written to a temporary name and renamed at the end. ``sets``, ``groups`` and ``obstacles`` as for
+    exporters/usd.write_school_usd.
     """
     out_path = Path(out_path)
     fmt = _format_for(out_path)
@@ -116,6 +119,7 @@ def write_school_instanced_usd(
     layer = _build_layer(cache, rig, swim, params, fish_scope, point_width)
     reference_sets(layer, sets, out_path)
     reference_groups(layer, groups, out_path)
+    write_obstacles(layer, obstacles)
     with atomic_path(out_path) as tmp:
         _export(layer, tmp, fmt)
     return [out_path]

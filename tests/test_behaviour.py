@@ -35,12 +35,12 @@ def test_smoothstep_and_blend_weights():
             return np.full((school.num_agents, 3), self.value, np.float32)
 
     class FakeSchool:
-        num_agents, dt = 4, 0.5
+        num_agents, dt, max_dv, min_speed, max_speed = 4, 0.5, 0.5, 0.0, 1.0
 
     a, b = Const(0.0), Const(1.0)
     layer = BehaviourLayer([Segment(0.0, a), Segment(2.0, b, blend=2.0)])
     layer.bind(FakeSchool())
-    out = [float(layer.act(FakeSchool())[0, 0]) for _ in range(10)]  # t = 0, 0.5, ..., 4.5
+    out = [float(layer.act(FakeSchool())[0, 1]) for _ in range(10)]  # turning at t = 0, 0.5, ..., 4.5
     assert out[:4] == [0.0] * 4 and b.calls == 6  # the incoming controller acts from its start only
     assert np.allclose(out[4:8], smoothstep(np.array([0.0, 0.25, 0.5, 0.75])))
     assert out[8:] == [1.0, 1.0] and a.calls == 8  # the outgoing one stops after the blend
@@ -116,3 +116,75 @@ def test_predator_flight_turns_only_the_fish_near_the_predator():
     assert np.all(out[2:] == 0)  # beyond the alert distance: the controller's action
     assert out[1, 0] == pytest.approx(1.0)  # heading +X, 1 m from the surface: full flight, top speed
     assert np.all(np.abs(out) <= 1.0)
+
+
+class _Field:
+    def __init__(self, values):
+        self.values = np.asarray(values, np.float32).copy()
+
+    def to_numpy(self):
+        return self.values.copy()
+
+    def from_numpy(self, values):
+        self.values = np.asarray(values, np.float32).copy()
+
+
+class _SpeedSchool:
+    """Speed only, integrated as School does: v <- clip(v + a0 max_dv, min, max)."""
+
+    def __init__(self, fish=200, dt=1 / 30, speed=1.0):
+        self.num_agents, self.dt, self.max_dv, self.min_speed, self.max_speed = fish, dt, 1.0 * dt, 0.8, 1.5
+        self.speed = _Field(np.full(fish, speed))
+
+    def step(self, actions):
+        v = self.speed.to_numpy() + np.clip(actions[:, 0], -1, 1) * self.max_dv
+        self.speed.from_numpy(np.clip(v, self.min_speed, self.max_speed))
+
+
+class _HoldSpeed(Controller):
+    """A rule controller's speed command: reach ``speed`` as fast as the species allows (deadbeat)."""
+
+    def __init__(self, speed):
+        self.target = speed
+
+    def act(self, school):
+        a0 = np.clip((self.target - school.speed.to_numpy()) / school.max_dv, -1, 1)
+        return np.stack([a0, np.zeros_like(a0), np.zeros_like(a0)], axis=1).astype(np.float32)
+
+
+def _speeds(variation, blend, seconds=30.0, switch=15.0):
+    from cbil_taichi.behaviour.rules import SpeedVariation
+
+    school = _SpeedSchool()
+    rules = [SpeedVariation(variation, 2.0, seed=4)] if variation else []
+    layer = BehaviourLayer([Segment(0.0, _HoldSpeed(1.0)), Segment(switch, _HoldSpeed(1.3), blend=blend)], rules)
+    layer.bind(school)
+    out = []
+    for _ in range(int(seconds / school.dt)):
+        school.step(layer.act(school))
+        out.append(school.speed.to_numpy())
+    return np.array(out)
+
+
+def test_speed_variation_wanders_by_its_fraction_around_the_controllers_speed_without_running_away():
+    v = _speeds(0.03, 3.0)
+    settled = v[150:440]  # 5-14.7 s: the first segment, after the start
+    assert abs(settled.mean() - 1.0) < 0.01  # around the controller's speed
+    assert 0.02 < (settled / 1.0).std() < 0.04  # by about its fraction
+    assert np.abs(np.diff(v, axis=0)).max() < 1 / 30 + 1e-6  # within the species' acceleration
+    assert abs(v[-60:].mean() - 1.3) < 0.02  # and round the next segment's speed after the switch
+    assert np.all(_speeds(0.0, 3.0)[150:440] == 1.0)  # off: one speed exactly
+
+
+def test_with_speed_variation_a_blend_changes_speed_as_the_segments_do_and_an_abrupt_switch_does_not():
+    def ratio(v, blend):
+        change = np.abs(np.diff(v, axis=0))
+        t = np.arange(1, len(v)) / 30.0
+        during = (t >= 15) & (t < 15 + max(blend, 2.0))
+        around = ((t >= 11) & (t < 15)) | ((t >= 15 + max(blend, 2.0)) & (t < 19 + max(blend, 2.0)))
+        low = np.percentile(change[around], 99)
+        return np.percentile(change[during], 99) / low if low > 0 else np.inf
+
+    assert ratio(_speeds(0.03, 3.0), 3.0) <= 1.5
+    assert ratio(_speeds(0.03, 0.0), 0.0) > 1.5
+    assert ratio(_speeds(0.0, 3.0), 3.0) == np.inf  # no variation: no blend between two speeds can pass

@@ -180,3 +180,36 @@ def test_bad_obstacles_get_one_line_exit_2_and_write_nothing(tmp_path):
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], (name, result.stderr)
         assert not out.exists()
+
+
+def test_obstacle_meshes_are_exported_where_the_fish_saw_them(tmp_path):
+    import trimesh
+    from pxr import Usd, UsdGeom
+
+    from cbil_taichi.config import load_species
+    from cbil_taichi.shot import obstacle_set, shot_cage
+    from cbil_taichi.shotfile import load_shot_file
+
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(tmp_path / "crate.obj")
+    moving = '\nkeys = [[0, -3, -4, 0, 0], [4, 3, -4, 0, 90]]\n[[obstacle]]\nmesh = "crate.obj"\nposition = [0, -7, 3]'
+    shot = _obstacle_shot(tmp_path, "crate.obj", moving)
+    out = tmp_path / "shot.usda"
+    result = run_cbil("simulate", shot, "--out", out)
+    assert result.returncode == 0, result.stderr
+    stage = Usd.Stage.Open(str(out))
+    settings = load_shot_file(shot, out)
+    species = load_species(settings.species)
+    obstacles = obstacle_set(settings, shot_cage(settings, species), species)
+    fps = stage.GetTimeCodesPerSecond()
+    for name in ("crate", "crate_1"):
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/obstacles/{name}/mesh"))
+        local = np.asarray(mesh.GetPointsAttr().Get(), np.float64)
+        assert len(mesh.GetFaceVertexCountsAttr().Get()) == 12
+        for frame in (0, 20, 39):
+            m = np.asarray(mesh.ComputeLocalToWorldTransform(frame), np.float64).T  # Gf: row vectors
+            world = local @ m[:3, :3].T + m[:3, 3]
+            # every exported corner lies on the surface the simulation kept the fish out of, at that frame
+            assert np.abs(obstacles.distance(world, frame / fps)).max() < 0.1, (name, frame)
+    crate = UsdGeom.Xformable(stage.GetPrimAtPath("/World/obstacles/crate"))
+    assert crate.GetLocalTransformation(0).ExtractTranslation()[0] == pytest.approx(-3.0)
+    assert crate.GetLocalTransformation(39).ExtractTranslation()[0] > 2.0  # it moves

@@ -2,10 +2,13 @@
 
 A shot's behaviour is a schedule of segments, each a controller from its start time on. In a segment's first
 ``blend`` seconds the fish's action is the smoothstep blend of the outgoing and the incoming controller's
-actions (both act in those steps), so that turning rate and speed change as gradually as inside a segment;
+actions (both act in those steps), its speed command held to the acceleration that crosses the species' speed
+range within the blend (:func:`blend_speed_share`), so that turning rate and speed change as gradually as inside a
+segment;
 the swim and flap cycles are integrated from the speeds afterwards (rigs/swim.py), so they stay continuous.
-After the blend, each per-fish rule (rules.py: predator flight; abnormal fish) replaces part of each fish's
-action by its own, by a weight in [0, 1] per fish.
+After the blend, each per-fish rule (rules.py: speed variation, predator flight; abnormal fish) replaces part of
+each fish's action by its own, by a weight in [0, 1] per fish; a rule with a ``perceive`` method also sets what the
+controllers see before they act (speed variation: each fish's base speed).
 
 Why blending actions, not one behaviour-conditioned policy: every shipped prior and rule controller stays as
 it is, with no retraining, and a blend of two controllers' actions is itself inside the species' limits
@@ -25,6 +28,21 @@ def smoothstep(x):
     """0 below 0, 1 above 1, 3x^2 - 2x^3 between (zero slope at both ends)."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+BLEND_RATE = 1.5
+"""The steepest slope of the smoothstep (3/2): a blend may change speed at most this many times as fast as
+crossing the species' whole speed range over the blend would."""
+
+
+def blend_speed_share(school, blend: float) -> float:
+    """The share of the species' acceleration a blend of ``blend`` seconds may use (<= 1): enough to cross the whole
+    speed range within the blend at the smoothstep's steepest slope, and no more. Two controllers that each reach
+    their own speed as fast as allowed would otherwise blend into a speed that lags while the outgoing one holds
+    on and then jumps at full acceleration at the end of the blend (the blended command is the mix of two
+    saturated ones)."""
+    accel = school.max_dv / max(school.dt, 1e-9)
+    return float(min(1.0, BLEND_RATE * (school.max_speed - school.min_speed) / (max(blend, 1e-9) * max(accel, 1e-9))))
 
 
 @dataclasses.dataclass
@@ -97,12 +115,16 @@ class BehaviourLayer(Controller):
 
     def act(self, school) -> np.ndarray:
         t = self.time
+        for rule in self.rules:
+            if hasattr(rule, "perceive"):  # a rule that changes what the controllers see (rules.SpeedVariation)
+                rule.perceive(school)
         k = self.segment_at(t)
         actions = self.segments[k].act(school, t)
         w = self.blend_weight(t)
         if w < 1.0:
             before = self.segments[k - 1].act(school, t)
             actions = (1.0 - w) * before + w * actions
+            actions[:, 0] = np.clip(actions[:, 0], -1.0, 1.0) * blend_speed_share(school, self.segments[k].blend)
         for rule in self.rules:
             actions = rule.apply(school, actions, t)
         self.steps += 1

@@ -28,6 +28,55 @@ def steer_actions(school, desired: np.ndarray, desired_speed: np.ndarray, rows=N
 
 
 @dataclasses.dataclass
+class SpeedVariation:
+    """No fish swims at exactly one speed: each fish's speed wanders around the one its controller would hold, by
+    the factor 1 + u, u an Ornstein-Uhlenbeck process of its own (standard deviation ``fraction``, correlation time
+    ``seconds``; its own random stream from ``seed``). Speed only: turning is left alone.
+
+    The controllers act on each fish's *base* speed, v / (1 + u) (:meth:`perceive` puts it in the School for the
+    controller call; :meth:`apply` puts the real speeds back): a controller that corrects every deviation from its
+    target at once, as the rule controllers do, would otherwise fight the wander, and saturate its acceleration
+    where the wander is larger than one step's change. The speed command then asks for the controller's next base
+    speed times 1 + u, within the species' acceleration. A rule controller, which holds one speed exactly inside a
+    segment, then varies as a school does; a blend between two speeds stays within that variation."""
+
+    fraction: float = 0.05
+    seconds: float = 2.0
+    seed: int = 0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.fraction) and 0.0 <= self.fraction <= 0.5):
+            raise ValueError(f"speed variation {self.fraction!r} must be a fraction in [0, 0.5]")
+        if not (np.isfinite(self.seconds) and self.seconds > 0):
+            raise ValueError(f"speed variation time {self.seconds!r} must be > 0 seconds")
+
+    def bind(self, school) -> None:
+        self.school = school
+        self.rng = np.random.default_rng([int(self.seed), 0x5EED])
+        self.decay = float(np.exp(-school.dt / self.seconds))
+        self.u = self.fraction * self.rng.standard_normal(school.num_agents)  # already at its stationary spread
+        self.actual = None
+
+    def perceive(self, school) -> None:
+        """Show the controllers each fish's base speed (call :meth:`apply` after they acted)."""
+        self.actual = school.speed.to_numpy()
+        school.speed.from_numpy((self.actual / (1.0 + self.u)).astype(np.float32))
+
+    def apply(self, school, actions: np.ndarray, t: float) -> np.ndarray:
+        if self.actual is None:
+            raise RuntimeError("SpeedVariation.apply before perceive: the layer calls perceive before the controllers")
+        actual, self.actual = self.actual, None
+        school.speed.from_numpy(actual)
+        max_dv = max(school.max_dv, 1e-9)
+        base = actual / (1.0 + self.u) + np.asarray(actions[:, 0], np.float64) * max_dv
+        self.u = self.decay * self.u + self.fraction * np.sqrt(1.0 - self.decay ** 2) * \
+            self.rng.standard_normal(len(self.u))
+        out = np.array(actions, np.float32, copy=True)
+        out[:, 0] = np.clip((base * (1.0 + self.u) - actual) / max_dv, -1.0, 1.0)
+        return out
+
+
+@dataclasses.dataclass
 class PredatorFlight:
     """Fish that come within ``alert_distance`` of a predator's surface (its centre on ``path``, ``radius``
     around it) turn away and speed up to the species' top speed: their weight rises smoothly from 0 at the

@@ -95,6 +95,9 @@ def add_arguments(parser) -> None:
                         help="length of each of the 2 episodes of the final evaluation whose task return and "
                              "collisions go into the prior's .json (default 20 s, as `cbil evaluate`; 0 skips it "
                              "and records null)")
+    parser.add_argument("--obstacles", type=non_negative_int, default=0, metavar="N",
+                        help="N random rocks in the training cage, placed from --seed (a fish that touches one "
+                             "collides, as at a wall): a prior that keeps off a shot's obstacles")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--checkpoint-seconds", type=float, default=60.0, help="checkpoint interval")
     parser.add_argument("--export", default=None, help="also copy the prior to this .npz path")
@@ -143,6 +146,10 @@ def check_arguments(args) -> TrainPlan:
     if train_task and args.task != "feeding":
         raise UserError(f"--food and --feed-reach apply to --task feeding only, not {args.task}; drop them")
     teacher = _teacher(args)
+    if args.obstacles:
+        from ..env.rocks import place_rocks
+
+        place_rocks(cage, species, args.obstacles, args.seed)  # they fit, or one line before any work
     if args.export is not None and not args.export.endswith(".npz"):
         raise UserError(f"--export {args.export}: the prior path must end in .npz")
     return TrainPlan(scene, references, disc, species, cage, fish, train_task, teacher)
@@ -183,7 +190,7 @@ def train(args, plan: TrainPlan, on_log=None) -> dict:
                     episode_seconds=args.episode_seconds, method=args.method, references=tuple(plan.references),
                     reference_sha256=tuple(_sha(r) for r in plan.references),
                     scene=args.scene, mvae=args.mvae, disc=plan.disc, style_weight=args.style_weight,
-                    style_input=args.style_input)
+                    style_input=args.style_input, obstacles=args.obstacles)
     command = "cbil " + " ".join(shlex.quote(a) for a in getattr(args, "argv", ["train"]))
     trainer = Trainer(run, Path(args.out), species, plan.cage, checkpoint_seconds=args.checkpoint_seconds,
                       command=command)

@@ -27,6 +27,10 @@ callable ``style_reward(env) -> [M]`` in [0, 1], called once per step after the 
 before resets; learn/style.py) and brings W_S back; an object with a ``reset()`` method is told when
 every environment is laid out afresh. ``bio_weight`` replaces W_B = 0.1 for training experiments
 (`cbil train --bio-weight`); a collision still ends the agent's episode whatever the weight.
+
+``obstacles`` (a sim/obstacles.ObstacleField, e.g. env/rocks.py's random rocks) are shared by every
+environment: touching one is a collision, as touching a wall is, and observation version 2 and the bio
+reward's wall term see the nearest of every wall and obstacle.
 """
 
 import numpy as np
@@ -55,7 +59,7 @@ class SchoolEnv:
                  agents_per_env: int = 50, episode_seconds: float = 20.0, seed: int = 0,
                  bio: BioRewardConfig = BioRewardConfig(), style_reward=None, stagger: bool = True,
                  heading_spread_deg: float = HEADING_SPREAD_DEG, bio_weight: float = W_BIO,
-                 style_weight: float = W_STYLE, obs_version: int = OBS_LAYOUT_VERSION):
+                 style_weight: float = W_STYLE, obs_version: int = OBS_LAYOUT_VERSION, obstacles=None):
         if not bio_weight >= 0.0:
             raise ValueError(f"bio_weight must be >= 0, got {bio_weight}")
         if not style_weight >= 0.0:
@@ -66,7 +70,8 @@ class SchoolEnv:
         if self.bio_weight + self.task_weight + self.style_weight <= 0.0:
             raise ValueError("every reward weight is 0: give the task, the bio or the style reward a weight")
         sim = SimConfig(num_agents=agents_per_env, num_envs=num_envs, mode="training", seed=seed)
-        self.school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius))
+        self.school = School(species, cage, sim, neighbour_radius=max(species.neighbour_radius, task.radius),
+                             obstacles=obstacles)
         self.task = task
         self.tasks = TaskState(self.school, task)
         self.observer = Observer(self.school, self.tasks, obs_version)

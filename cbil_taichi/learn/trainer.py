@@ -158,6 +158,9 @@ class RunConfig:
     """W_S of the training reward (the paper's 0.4)."""
     style_input: str = "latents"
     """What D sees of a clip: 'latents' (the paper) or 'latents+motion' (learn/motion_features.py)."""
+    obstacles: int = 0
+    """Random rocks in the training cage (env/rocks.py), placed from ``seed`` and shared by every environment;
+    0: an empty cage. Evaluation stays in the empty cage (comparable with every other prior)."""
     action_std: float | None = None
     """Reset the Gaussian policy's std to this at the start (None: the prior's, the clone's or
     TRAIN_PPO's). A prior trained long from scratch can end with std ~1 on actions clipped to
@@ -190,11 +193,14 @@ class Trainer:
             self.imitation = build_imitation(run.method, list(run.references), load_scene(run.scene), run.envs,
                                              run.fish, run.mvae, run.disc, run.seed, saved=saved,
                                              style_input=run.style_input)
+        from ..env.rocks import training_obstacles
+
         self.env = SchoolEnv(species, cage, self.task, num_envs=run.envs, agents_per_env=run.fish,
                              episode_seconds=run.episode_seconds, seed=run.seed,
                              heading_spread_deg=run.heading_spread_deg, bio_weight=run.bio_weight,
                              style_reward=None if self.imitation is None else self.imitation.style,
-                             style_weight=run.style_weight)
+                             style_weight=run.style_weight,
+                             obstacles=training_obstacles(cage, species, run.obstacles, run.seed))
         base = run.start.residual_base()
         cfg = PPOConfig(**{**run.ppo, "residual": base is not None})
         self.ppo = PPO.for_env(self.env, cfg, seed=run.seed)
@@ -382,6 +388,8 @@ class Trainer:
                 "heading_spread_deg": run.heading_spread_deg, "training_task_overrides": dict(run.train_task)}
         if run.action_std is not None:
             meta["initial_action_std"] = run.action_std
+        if run.obstacles:
+            meta["training_obstacles"] = {"rocks": run.obstacles, "seed": run.seed}
         meta["bio_weight"] = run.bio_weight
         meta["method"] = run.method
         if self.cage != CageConfig():

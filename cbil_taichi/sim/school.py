@@ -239,6 +239,8 @@ class School:
                 cand[:, [0, 2]] = self._annulus_samples(rng, tries, float(pad[0]))
             gaps = np.linalg.norm(cand[:, None, :] - all_pos[others][None, :, :], axis=2).min(axis=1) \
                 if len(others) else np.full(tries, np.inf)
+            if self.cage.has_obstacles:  # never inside a rock (unless every try is: then the clamp moves it out)
+                gaps = np.where(self.cage.obstacles.sample(cand)[0] > float(pad.min()), gaps, -1.0)
             best = cand[int(np.argmax(gaps))]
             new_pos[k] = best
             all_pos[i] = best
@@ -298,12 +300,17 @@ class School:
             axes = [np.arange(l + spacing / 2, h, spacing) for l, h in zip(lo, hi)]
             pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
             pts = pts[self.cage.inside_horizontal(pts, pad)]
+            if self.cage.has_obstacles:
+                pts = pts[self.cage.obstacles.sample(pts)[0] > pad + min_gap]
             if len(pts) >= n:
                 break
             spacing *= 0.93
         chosen = pts[rng.choice(len(pts), n, replace=False)]
         jitter = max(0.0, (spacing - min_gap) / 2) * 0.95
-        return chosen + rng.uniform(-jitter, jitter, chosen.shape)
+        placed = chosen + rng.uniform(-jitter, jitter, chosen.shape)
+        if self.cage.has_obstacles:  # a jitter into a rock is undone (the lattice point is clear of it)
+            placed = np.where((self.cage.obstacles.sample(placed)[0] > pad)[:, None], placed, chosen)
+        return placed
 
     def _spawn_flock(self, rng, lengths, lo, hi, min_gap) -> np.ndarray:
         """Birds start as one flock at the preferred height, on a jittered lattice at the middle of
