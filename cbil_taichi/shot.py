@@ -231,8 +231,9 @@ class ShotSettings:
     """'learned' (the task's motion prior), 'rules' (the task's rule controller) or 'boids'."""
     prior: Path | None = None
     """Motion prior .npz for 'learned'; default: the shipped prior of the task."""
-    cage: CageConfig = CageConfig()
-    """The cage (the paper's 12 m x 12 m x 9 m sea cage by default)."""
+    cage: CageConfig | None = None
+    """The cage; None: the species' own volume (for fish the paper's 12 m x 9 m sea cage), widened for a big school
+    (``shot_cage``). A cage given, even one equal to the default, is used as it is (a group runs in its shot's)."""
     scene: str | None = None
     """A reference scene (built-in name such as 'zebrafish_tank', or a .toml): a lab tank filmed
     like its recording. It sets the species and the cage (``species`` and ``cage`` are then
@@ -385,7 +386,7 @@ def shot_cage(settings: "ShotSettings", species: SpeciesConfig) -> CageConfig:
     species' own volume (a bird's patch of sky)."""
     if settings.scene is not None:
         return _scene(settings).cage
-    if settings.cage == CageConfig():
+    if settings.cage is None:
         from .config import default_cage
 
         cage = default_cage(species)
@@ -468,7 +469,7 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     bar.close()
     t2 = time.perf_counter()
     widened = shot_cage(settings, species)
-    if settings.scene is None and settings.cage == CageConfig() and widened != shot_cage(
+    if settings.scene is None and settings.cage is None and widened != shot_cage(
             dataclasses.replace(settings, fish=1), species):
         log(f"{settings.fish:,} fish: the default cage is widened to {widened.width:.1f} m "
             f"(at most {MAX_FISH_PER_M3:g} fish per m^3; pass --cage-width to choose another)")

@@ -144,3 +144,15 @@ def test_the_shark_group_example_reads():
     (sharks,) = settings.groups
     assert settings.species == "tuna" and sharks.species == "shark" and sharks.fish == 2
     assert sharks.flee and sharks.chase and [s.task for s in sharks.schedule] == ["circling"]
+
+
+def test_a_group_swims_in_its_shots_cage_however_many_fish_it_has(tmp_path):
+    from cbil_taichi.config import load_species
+    from cbil_taichi.shot import shot_cage
+    from cbil_taichi.shotfile import load_shot_file
+
+    text = SHOT.format(extra="").replace('species = "shark"\nfish = 1', 'species = "sardine"\nfish = 3000')
+    settings = load_shot_file(_shot(tmp_path, text=text), tmp_path / "s.usda")
+    cage = shot_cage(settings, load_species("tuna"))  # 30 tuna: the default sea cage
+    group = settings.groups[0]
+    assert shot_cage(group.settings(settings, cage), load_species("sardine")) == cage  # not widened for 3,000
