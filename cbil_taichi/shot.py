@@ -492,7 +492,7 @@ def _write_cache(out: Path, cache, species: SpeciesConfig, rig, instanced: bool,
                  obstacles=()) -> list:
     """Write ``cache`` to ``out`` by its extension (the point cache, instanced or skinned USD, glTF); ``sets`` and
     ``groups`` ((name, file) of each group's shot) are referenced by a USD shot, which also holds ``obstacles``
-    (exporters/usd.ObstacleMesh). Returns the files written."""
+    (exporters/obstacles.ObstacleMesh; a glTF too). Returns the files written."""
     ext = Path(out).suffix.lower()
     if ext == ".npz":
         from .exporters.points import write_point_cache
@@ -506,7 +506,7 @@ def _write_cache(out: Path, cache, species: SpeciesConfig, rig, instanced: bool,
     if ext == ".glb":
         from .exporters.gltf import write_school_glb
 
-        return list(write_school_glb(out, cache, rig, animate_rig(rig, cache, species)))
+        return list(write_school_glb(out, cache, rig, animate_rig(rig, cache, species), obstacles=obstacles))
     from .exporters.usd import write_school_usd
 
     return list(write_school_usd(out, cache, rig, animate_rig(rig, cache, species), sets=sets, groups=groups,
@@ -521,10 +521,10 @@ def _sets(settings: ShotSettings) -> list:
 
 
 def export_obstacles(settings: ShotSettings, frames: int, fps: float) -> list:
-    """The shot file's obstacle meshes (``[[obstacle]] mesh``) for a USD export (exporters/usd.ObstacleMesh): a
+    """The shot file's obstacle meshes (``[[obstacle]] mesh``) for the export (exporters/obstacles.ObstacleMesh): a
     static one in the world, a keyed one in its own frame with its matrix at every frame. Obstacles from a USD set
     come with the set's reference, and floor planes (infinite) are not written."""
-    from .exporters.usd import ObstacleMesh
+    from .exporters.obstacles import ObstacleMesh
 
     out = []
     for spec in settings.obstacles:

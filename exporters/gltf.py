@@ -14,6 +14,8 @@ Layout of a file written by :func:`write_school_glb` (node names; ``####`` is th
       food                        one group per entry of the cache's extra points, named after it
         food_000 ...              a small sphere per point row, translation animated, scale 1 or 0 (STEP)
                                   while the point is present or absent (NaN rows)
+      obstacles                   with ``obstacles`` (exporters/obstacles.py): a node per obstacle mesh, in the
+        rock ...                  world, or (a moving one) in its own frame with translation / rotation animated
 
 Every fish's mesh is a primitive over the same accessors (POSITION, NORMAL, COLOR_0, JOINTS_0,
 WEIGHTS_0, indices) and every skin shares one inverseBindMatrices accessor; only ``COLOR_0`` is the
@@ -38,13 +40,14 @@ import os
 import re
 import struct
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 
+from .obstacles import ObstacleMesh, rigid_pose
 from .points import held_points
 
 if TYPE_CHECKING:
@@ -81,7 +84,8 @@ _FOOD_COLOR = [0.45, 0.3, 0.15, 1.0]
 # public API
 
 
-def write_school_glb(path: str | os.PathLike, cache: "AnimationCache", rig: "Rig", swim: Any) -> list[Path]:
+def write_school_glb(path: str | os.PathLike, cache: "AnimationCache", rig: "Rig", swim: Any,
+                     obstacles: "Sequence[ObstacleMesh]" = ()) -> list[Path]:
     """Write the school as one binary glTF 2.0 file ``path`` (.glb) and return ``[path]``.
 
     Takes what :func:`cbil_taichi.exporters.usd.write_school_usd` takes: the ``cache`` (per-fish
@@ -90,8 +94,8 @@ def write_school_glb(path: str | os.PathLike, cache: "AnimationCache", rig: "Rig
     (w, x, y, z) and scales, [T, N, J, ...]). Joint translations and scales that stay constant over
     the shot are written once on the joint nodes; only those that change get channels. Each
     ``cache.extra_points`` entry ([T, M, 3], NaN rows absent) becomes a group of small spheres, one per
-    row, shown (scale 1) while the row is finite and hidden (scale 0) otherwise. The layout is in the
-    module docstring. The write is atomic: an error leaves no file and any previous one untouched.
+    row, shown (scale 1) while the row is finite and hidden (scale 0) otherwise; ``obstacles`` are meshes
+    under the node ``obstacles``, a moving one animated. The layout is in the module docstring. The write is atomic: an error leaves no file and any previous one untouched.
     """
     path = Path(path)
     if path.suffix.lower() != EXTENSION:
@@ -102,7 +106,7 @@ def write_school_glb(path: str | os.PathLike, cache: "AnimationCache", rig: "Rig
     estimate = estimated_bytes(cache, rig)
     if estimate > MAX_BYTES:
         raise UserError(_too_big(estimate))
-    gltf, binary = school_gltf(cache, rig, swim)
+    gltf, binary = school_gltf(cache, rig, swim, obstacles)
     data = _glb(gltf, binary)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
@@ -124,7 +128,8 @@ def _too_big(size: int) -> str:
             "export fewer fish or a shorter shot, or write USD")
 
 
-def school_gltf(cache: "AnimationCache", rig: "Rig", swim: Any) -> tuple[dict, bytes]:
+def school_gltf(cache: "AnimationCache", rig: "Rig", swim: Any,
+                obstacles: "Sequence[ObstacleMesh]" = ()) -> tuple[dict, bytes]:
     """The glTF JSON document (a dict) and its binary buffer for a school, as :func:`write_school_glb` writes them."""
     _check_inputs(cache, rig, swim)
     b = _Builder()
@@ -217,6 +222,8 @@ def school_gltf(cache: "AnimationCache", rig: "Rig", swim: Any) -> tuple[dict, b
     scene_nodes = [0] + bodies
     if cache.extra_points:
         scene_nodes += _food(b, cache, nodes, meshes, materials, animate)
+    if obstacles:
+        scene_nodes.append(_obstacles(b, obstacles, t_count, nodes, meshes, materials, animate))
 
     gltf: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": "cbil-taichi exporters.gltf"},
@@ -497,6 +504,47 @@ def _food(b: _Builder, cache: "AnimationCache", nodes: list, meshes: list, mater
             if m in sc_of:
                 animate(node, "scale", sc_of[m], "STEP")
     return roots
+
+
+def _obstacles(b: _Builder, obstacles, frames: int, nodes: list, meshes: list, materials: list, animate) -> int:
+    """The node ``obstacles`` (a scene root, returned) with a child per obstacle: its mesh (smooth normals), in the
+    world or, keyed, in its own frame with its translation and rotation animated at every frame."""
+    group = len(nodes)
+    nodes.append({"name": "obstacles", "children": []})
+    taken: set[str] = set()
+    for obstacle in obstacles:
+        verts = np.asarray(obstacle.vertices, np.float32).reshape(-1, 3)
+        faces = np.asarray(obstacle.faces, np.int64).reshape(-1, 3)
+        normals = np.zeros_like(verts)
+        tri = verts[faces]
+        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area-weighted
+        for k in range(3):
+            np.add.at(normals, faces[:, k], face_normals)
+        materials.append({"name": "obstacle", "pbrMetallicRoughness": {
+            "baseColorFactor": [*map(float, obstacle.color), 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.9}})
+        name = base = _identifier(obstacle.name)
+        k = 0
+        while name in taken:
+            k += 1
+            name = f"{base}_{k}"
+        taken.add(name)
+        meshes.append({"name": name, "primitives": [
+            {"attributes": {"POSITION": b.add(verts, "VEC3", _ARRAY_BUFFER),
+                            "NORMAL": b.add(_unit(normals), "VEC3", _ARRAY_BUFFER)},
+             "indices": _indices(b, faces), "material": len(materials) - 1, "mode": 4}]})
+        node = len(nodes)
+        nodes.append({"name": name, "mesh": len(meshes) - 1})
+        nodes[group]["children"].append(node)
+        if obstacle.matrices is not None:
+            matrices = np.asarray(obstacle.matrices, np.float64)
+            if matrices.shape != (frames, 4, 4):
+                raise ValueError(f"obstacle {obstacle.name}: {matrices.shape[0]} matrices for {frames} frames")
+            translations, rotations = rigid_pose(matrices)
+            xyzw = _xyzw(rotations).astype(np.float32)
+            nodes[node].update(translation=_floats(translations[0]), rotation=_floats(xyzw[0]))
+            animate(node, "translation", b.add(translations.astype(np.float32), "VEC3"))
+            animate(node, "rotation", b.add(xyzw, "VEC4"))
+    return group
 
 
 def _sphere(radius: float) -> tuple[np.ndarray, np.ndarray]:

@@ -56,7 +56,6 @@ No taichi or torch: numpy and pxr only.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import re
 from pathlib import Path
@@ -69,6 +68,7 @@ from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 from cbil_taichi.rigs.skinning import quat_to_matrix
 
+from .obstacles import ObstacleMesh
 from .points import held_points
 from .usd_material import LOOKS_NAME, bind_material, define_fish_material, rig_vertex_colors
 
@@ -88,7 +88,6 @@ __all__ = [
     "shot_layer",
     "reference_sets",
     "reference_groups",
-    "ObstacleMesh",
     "write_obstacles",
 ]
 
@@ -494,19 +493,6 @@ def reference_groups(layer: Sdf.Layer, groups: Sequence[tuple[str, Any]], out_pa
     data = dict(layer.customLayerData)
     data["cbil"] = {**dict(data.get("cbil", {})), "groups": Vt.StringArray(listed)}
     layer.customLayerData = data
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class ObstacleMesh:
-    """An obstacle of the shot for the export: a closed triangle mesh, ``vertices`` [V, 3] (metres) and ``faces``
-    [F, 3], in the world when ``matrices`` is None, else in its own frame placed at frame ``t`` by ``matrices[t]``
-    (4x4, world from local, column vectors; one per frame of the shot)."""
-
-    name: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    matrices: np.ndarray | None = None
-    color: tuple = (0.45, 0.42, 0.38)
 
 
 def write_obstacles(layer: Sdf.Layer, obstacles: Sequence[ObstacleMesh]) -> None:

@@ -615,3 +615,43 @@ def test_branching_skeleton_with_two_influences(tmp_path):
         for fish in range(2):
             np.testing.assert_allclose(skinned_world_points(glb, body_node(glb, fish), frame),
                                        numpy_world_points(cache, rig, anim, fish, frame), atol=2e-5)
+
+
+def _turning_matrices(frames: int) -> np.ndarray:
+    """Rigid 4x4s [T, 4, 4]: a half turn about +Y while moving 3 m along +X."""
+    out = np.tile(np.eye(4), (frames, 1, 1))
+    for t, a in enumerate(np.linspace(0.0, np.pi, frames)):
+        out[t, :3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+        out[t, :3, 3] = [3.0 * t / (frames - 1), -4.0, 1.0]
+    return out
+
+
+def test_obstacles_are_meshes_in_the_world_or_animated_rigidly(inputs, tmp_path):
+    import trimesh
+
+    from cbil_taichi.exporters.obstacles import ObstacleMesh, rigid_pose
+
+    cache, rig, anim = inputs
+    box = trimesh.creation.box(extents=(1.0, 2.0, 0.5))
+    keyed = _turning_matrices(NUM_FRAMES)
+    obstacles = [ObstacleMesh("rock", box.vertices + [0, -6, 0], box.faces),
+                 ObstacleMesh("rock", box.vertices, box.faces, matrices=keyed)]
+    out = tmp_path / "school.glb"
+    gltf_export.write_school_glb(out, cache, rig, anim, obstacles=obstacles)
+    g = Glb(out)
+    group = g.node_index("obstacles")
+    assert group in g.doc["scenes"][0]["nodes"]
+    static, moving = g.node_index("rock"), g.node_index("rock_1")
+    assert g.doc["nodes"][group]["children"] == [static, moving]
+    for frame in (0, NUM_FRAMES // 2, NUM_FRAMES - 1):
+        world = node_matrices_at(g, frame)
+        np.testing.assert_allclose(world[static], np.eye(4), atol=1e-6)
+        np.testing.assert_allclose(world[moving], keyed[frame], atol=1e-5)
+    mesh = g.doc["meshes"][g.doc["nodes"][moving]["mesh"]]["primitives"][0]
+    np.testing.assert_allclose(g.array(mesh["attributes"]["POSITION"]), box.vertices, atol=1e-6)
+    assert len(g.array(mesh["indices"]).reshape(-1)) == 3 * len(box.faces)
+    # rotations round-trip, and a matrix that scales is refused
+    _, q = rigid_pose(keyed)
+    np.testing.assert_allclose(quat_to_matrix(q, row_vectors=False), keyed[:, :3, :3], atol=1e-9)
+    with pytest.raises(ValueError, match="rigid"):
+        rigid_pose(np.diag([2.0, 1.0, 1.0, 1.0])[None])
