@@ -23,9 +23,9 @@ Layout of a shot written by :func:`write_school_usd` (``shot.usda``)::
                                         artist's USD set the shot was made with (:func:`reference_sets`)
       /groups/<name>                    with ``groups``: Xform referencing each group's own shot file (another
                                         school stepped with this one, written beside it: :func:`reference_groups`)
-      /obstacles/<name>                 with ``obstacles``: Xform (``xformOp:transform``, time-sampled at every
-        /mesh                           frame for a moving one) over a Mesh: the shot file's obstacle meshes
-                                        where the fish saw them (:func:`write_obstacles`)
+      /obstacles/<name>                 with ``obstacles``: a Mesh each, ``xformOp:transform`` time-sampled at every
+                                        frame for a moving one: the shot file's obstacle meshes where the fish saw
+                                        them (:func:`write_obstacles`)
 
 and of the rig asset (:func:`write_rig_asset`, ``shot_tuna_rig.usda``)::
 
@@ -496,10 +496,10 @@ def reference_groups(layer: Sdf.Layer, groups: Sequence[tuple[str, Any]], out_pa
 
 
 def write_obstacles(layer: Sdf.Layer, obstacles: Sequence[ObstacleMesh]) -> None:
-    """Write each obstacle under the shot's root prim as ``obstacles/<name>``: an Xform with ``xformOp:transform``
-    (identity for a static one, a time sample at every frame for a moving one) over a Mesh ``mesh`` (points,
-    triangles, extent, a grey ``primvars:displayColor``, no subdivision), so that the shot shows what the fish
-    swam around. Names are made valid and unique (rock, rock_1, ...)."""
+    """Write each obstacle under the shot's root prim as the Mesh ``obstacles/<name>`` (points, triangles, extent, a
+    grey ``primvars:displayColor``, no subdivision) with an ``xformOp:transform`` (identity for a static one, a time
+    sample at every frame for a moving one), so that the shot shows what the fish swam around. Names are made valid
+    and unique (rock, rock_1, ...)."""
     if not obstacles:
         return
     root = layer.GetPrimAtPath(Sdf.Path("/" + layer.defaultPrim))
@@ -515,9 +515,9 @@ def write_obstacles(layer: Sdf.Layer, obstacles: Sequence[ObstacleMesh]) -> None
         used.add(name)
         vertices = np.asarray(obstacle.vertices, np.float32).reshape(-1, 3)
         faces = np.asarray(obstacle.faces, np.int32).reshape(-1, 3)
-        xform = _prim(scope, name, "Xform")
-        op = _attr(xform, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, Gf.Matrix4d(1.0))
-        _attr(xform, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]),
+        mesh = _prim(scope, name, "Mesh")  # one prim: an importer names the object after it (Blender does)
+        op = _attr(mesh, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, Gf.Matrix4d(1.0))
+        _attr(mesh, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]),
               uniform=True)
         if obstacle.matrices is not None:
             matrices = np.asarray(obstacle.matrices, np.float64)
@@ -525,7 +525,6 @@ def write_obstacles(layer: Sdf.Layer, obstacles: Sequence[ObstacleMesh]) -> None
                 raise ValueError(f"obstacle {obstacle.name}: {matrices.shape[0]} matrices for {frames} frames")
             for t, m in enumerate(matrices):
                 layer.SetTimeSample(op.path, float(t), Gf.Matrix4d(*m.T.reshape(-1).tolist()))  # Gf: row vectors
-        mesh = _prim(xform, "mesh", "Mesh")
         _attr(mesh, "points", Sdf.ValueTypeNames.Point3fArray, Vt.Vec3fArray.FromNumpy(vertices))
         _attr(mesh, "faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray([3] * len(faces)))
         _attr(mesh, "faceVertexIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray.FromNumpy(faces.reshape(-1)))

@@ -1,5 +1,6 @@
 """Run by tests/test_blender_set.py in the bpy venv: imports an artist's set alone, then a shot that references it,
-and prints (JSON) the rock's world box from each import and the shark's position at the given frames of the shot.
+and prints (JSON) the rock's world box from each import and the shark's position at the given frames of the shot
+(and the shot's own moving obstacle ``crate``'s, where it has one).
 
     python blender_set_check.py SET.usda SHOT.usda FRAME [FRAME ...]
 """
@@ -28,11 +29,13 @@ def main() -> None:
     alone = rock_box()
     imported(shot_path)
     through_shot = rock_box()
-    shark = []
+    shark, crate = [], []
     for frame in frames:
         bpy.context.scene.frame_set(frame)
         shark.append(list(bpy.data.objects["shark"].matrix_world.translation))
-    print("RESULT " + json.dumps({"alone": alone, "shot": through_shot, "shark": shark}))
+        if "crate" in bpy.data.objects:
+            crate.append(list(bpy.data.objects["crate"].matrix_world.translation))
+    print("RESULT " + json.dumps({"alone": alone, "shot": through_shot, "shark": shark, "crate": crate}))
 
 
 main()

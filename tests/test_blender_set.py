@@ -1,7 +1,8 @@
 """Blender 5.0.1 (the PyPI bpy, headless) imports a shot made with an artist's set and shows the set where the
 fish saw it: the rock of examples/shots/reef_set.usda (Z up, centimetres) lands on the same Blender box imported on
 its own and through the shot's /World/set reference, the box the simulation's rock maps to; the shark is at the
-predator's keyframed positions at the shot's frames (30 fps against the set's 24).
+predator's keyframed positions at the shot's frames (30 fps against the set's 24); an obstacle mesh of the shot's own,
+keyed, moves as it was keyed.
 
 Uses the ``bpy_python`` session fixture of tests/test_blender_import.py; deselect with ``-m "not blender"``.
 """
@@ -46,8 +47,16 @@ def test_blender_shows_the_set_where_the_fish_saw_it(bpy_python, tmp_path):  # n
                            ids=np.arange(fish, dtype=np.int32), body_lengths=np.ones(fish, np.float32),
                            colors=np.full((fish, 3), 0.5, np.float32), phase_offsets=np.zeros(fish, np.float32),
                            fps=fps, species="tuna")
+    import trimesh
+
+    from cbil_taichi.exporters.obstacles import ObstacleMesh
+
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    keyed = np.tile(np.eye(4), (frames, 1, 1))
+    keyed[:, :3, 3] = np.stack([np.linspace(-3, 3, frames), np.full(frames, -4.0), np.full(frames, 2.0)], axis=1)
     shot = tmp_path / "shot.usda"
-    write_school_instanced_usd(shot, cache, build_fish_rig(), sets=[set_info(reef)])
+    write_school_instanced_usd(shot, cache, build_fish_rig(), sets=[set_info(reef)],
+                               obstacles=[ObstacleMesh("crate", box.vertices, box.faces, matrices=keyed)])
     shown = (0, 15, 30)
     proc = subprocess.run([str(bpy_python), str(CHECK), str(reef), str(shot), *map(str, shown)],
                           capture_output=True, text=True, timeout=300)
@@ -62,3 +71,6 @@ def test_blender_shows_the_set_where_the_fish_saw_it(bpy_python, tmp_path):  # n
     want = [to_blender(matrices[int(np.argmin(np.abs(times - f / fps))), :3, 3]) for f in shown]
     for f, got, expected in zip(shown, result["shark"], want):
         assert np.allclose(got, expected, atol=0.02), (f, got, expected)
+    assert len(result["crate"]) == len(shown)
+    for f, got in zip(shown, result["crate"]):
+        assert np.allclose(got, to_blender(keyed[f, :3, 3]), atol=1e-4), (f, got)

@@ -202,7 +202,7 @@ def test_obstacle_meshes_are_exported_where_the_fish_saw_them(tmp_path):
     obstacles = obstacle_set(settings, shot_cage(settings, species), species)
     fps = stage.GetTimeCodesPerSecond()
     for name in ("crate", "crate_1"):
-        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/obstacles/{name}/mesh"))
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/obstacles/{name}"))
         local = np.asarray(mesh.GetPointsAttr().Get(), np.float64)
         assert len(mesh.GetFaceVertexCountsAttr().Get()) == 12
         for frame in (0, 20, 39):
