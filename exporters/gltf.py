@@ -47,7 +47,7 @@ import numpy as np
 from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 
-from .obstacles import ObstacleMesh, rigid_pose
+from .obstacles import ObstacleMesh, obstacle_names, rigid_pose
 from .points import held_points
 
 if TYPE_CHECKING:
@@ -511,8 +511,7 @@ def _obstacles(b: _Builder, obstacles, frames: int, nodes: list, meshes: list, m
     world or, keyed, in its own frame with its translation and rotation animated at every frame."""
     group = len(nodes)
     nodes.append({"name": "obstacles", "children": []})
-    taken: set[str] = set()
-    for obstacle in obstacles:
+    for obstacle, name in zip(obstacles, obstacle_names(obstacles, _identifier)):
         verts = np.asarray(obstacle.vertices, np.float32).reshape(-1, 3)
         faces = np.asarray(obstacle.faces, np.int64).reshape(-1, 3)
         normals = np.zeros_like(verts)
@@ -522,12 +521,6 @@ def _obstacles(b: _Builder, obstacles, frames: int, nodes: list, meshes: list, m
             np.add.at(normals, faces[:, k], face_normals)
         materials.append({"name": "obstacle", "pbrMetallicRoughness": {
             "baseColorFactor": [*map(float, obstacle.color), 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.9}})
-        name = base = _identifier(obstacle.name)
-        k = 0
-        while name in taken:
-            k += 1
-            name = f"{base}_{k}"
-        taken.add(name)
         meshes.append({"name": name, "primitives": [
             {"attributes": {"POSITION": b.add(verts, "VEC3", _ARRAY_BUFFER),
                             "NORMAL": b.add(_unit(normals), "VEC3", _ARRAY_BUFFER)},
@@ -535,10 +528,8 @@ def _obstacles(b: _Builder, obstacles, frames: int, nodes: list, meshes: list, m
         node = len(nodes)
         nodes.append({"name": name, "mesh": len(meshes) - 1})
         nodes[group]["children"].append(node)
-        if obstacle.matrices is not None:
-            matrices = np.asarray(obstacle.matrices, np.float64)
-            if matrices.shape != (frames, 4, 4):
-                raise ValueError(f"obstacle {obstacle.name}: {matrices.shape[0]} matrices for {frames} frames")
+        matrices = obstacle.frame_matrices(frames)
+        if matrices is not None:
             translations, rotations = rigid_pose(matrices)
             xyzw = _xyzw(rotations).astype(np.float32)
             nodes[node].update(translation=_floats(translations[0]), rotation=_floats(xyzw[0]))

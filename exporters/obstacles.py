@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["ObstacleMesh", "rigid_pose"]
+__all__ = ["ObstacleMesh", "obstacle_names", "rigid_pose"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -21,6 +21,29 @@ class ObstacleMesh:
     faces: np.ndarray
     matrices: np.ndarray | None = None
     color: tuple = (0.45, 0.42, 0.38)
+
+    def frame_matrices(self, frames: int) -> np.ndarray | None:
+        """``matrices`` as float64 [frames, 4, 4] (None for a static obstacle); a ValueError for another count."""
+        if self.matrices is None:
+            return None
+        matrices = np.asarray(self.matrices, np.float64)
+        if matrices.shape != (frames, 4, 4):
+            raise ValueError(f"obstacle {self.name}: matrices of shape {matrices.shape} for {frames} frames")
+        return matrices
+
+
+def obstacle_names(obstacles, identifier) -> list[str]:
+    """Each obstacle's name made valid by ``identifier`` (the writer's own rule) and unique: rock, rock_1, ..."""
+    names, used = [], set()
+    for obstacle in obstacles:
+        name = base = identifier(obstacle.name)
+        k = 0
+        while name in used:
+            k += 1
+            name = f"{base}_{k}"
+        used.add(name)
+        names.append(name)
+    return names
 
 
 def rigid_pose(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -68,7 +68,7 @@ from cbil_taichi.atomic import atomic_path
 from cbil_taichi.errors import UserError
 from cbil_taichi.rigs.skinning import quat_to_matrix
 
-from .obstacles import ObstacleMesh
+from .obstacles import ObstacleMesh, obstacle_names
 from .points import held_points
 from .usd_material import LOOKS_NAME, bind_material, define_fish_material, rig_vertex_colors
 
@@ -505,24 +505,15 @@ def write_obstacles(layer: Sdf.Layer, obstacles: Sequence[ObstacleMesh]) -> None
     root = layer.GetPrimAtPath(Sdf.Path("/" + layer.defaultPrim))
     scope = _prim(root, "obstacles", "Xform")
     frames = int(round(layer.endTimeCode - layer.startTimeCode)) + 1
-    used: set[str] = set()
-    for obstacle in obstacles:
-        name = base = _identifier(obstacle.name)
-        k = 0
-        while name in used:
-            k += 1
-            name = f"{base}_{k}"
-        used.add(name)
+    for obstacle, name in zip(obstacles, obstacle_names(obstacles, _identifier)):
         vertices = np.asarray(obstacle.vertices, np.float32).reshape(-1, 3)
         faces = np.asarray(obstacle.faces, np.int32).reshape(-1, 3)
         mesh = _prim(scope, name, "Mesh")  # one prim: an importer names the object after it (Blender does)
         op = _attr(mesh, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, Gf.Matrix4d(1.0))
         _attr(mesh, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]),
               uniform=True)
-        if obstacle.matrices is not None:
-            matrices = np.asarray(obstacle.matrices, np.float64)
-            if matrices.shape != (frames, 4, 4):
-                raise ValueError(f"obstacle {obstacle.name}: {matrices.shape[0]} matrices for {frames} frames")
+        matrices = obstacle.frame_matrices(frames)
+        if matrices is not None:
             for t, m in enumerate(matrices):
                 layer.SetTimeSample(op.path, float(t), Gf.Matrix4d(*m.T.reshape(-1).tolist()))  # Gf: row vectors
         _attr(mesh, "points", Sdf.ValueTypeNames.Point3fArray, Vt.Vec3fArray.FromNumpy(vertices))
