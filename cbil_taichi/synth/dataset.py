@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import UserError
+from ..metrics.collective import nearest_neighbour_distance
 from .spec import CATEGORIES, SynthSpec
 
 SPLITS = ("train", "val")
@@ -38,14 +39,6 @@ def _writable(folder: Path) -> bool:
     import os
 
     return os.access(folder, os.W_OK | os.X_OK)
-
-
-def _nearest_neighbour_bl(positions: np.ndarray, body_lengths: np.ndarray) -> np.ndarray:
-    """[N] horizontal distance to the nearest other fish, in each fish's body lengths (inf alone)."""
-    p = positions[:, [0, 2]].astype(np.float64)
-    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
-    np.fill_diagonal(d, np.inf)
-    return d.min(axis=1) / body_lengths
 
 
 class ClipWriter:
@@ -111,7 +104,8 @@ class ClipWriter:
             last = sub
         image = {"id": index + 1, "file_name": files[-1], "width": world.width, "height": world.height,
                  "clip_files": files}
-        nnd = _nearest_neighbour_bl(clip.positions[-1], clip.body_lengths)
+        # horizontal, as the camera looks down: [1, N, (x, z)]; NaN for a fish alone
+        nnd = nearest_neighbour_distance(clip.positions[-1][None, :, [0, 2]], clip.body_lengths)[0]
         annotations = []
         for label in label_fish(last, shape):
             i = label.index
