@@ -715,12 +715,8 @@ def _check(settings: ShotSettings, need_prior: bool = True):
                       min_target_speed=settings.target_speed, max_target_speed=settings.target_speed)
     prior = None
     if settings.controller == "learned" and need_prior:
-        from .learn.prior import load_prior
-        from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSIONS
-
-        scene_name = None if settings.scene is None else _scene(settings).name
-        prior = load_prior(settings.prior or shipped_prior(settings.task, species.name, scene_name))
-        prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
+        prior = load_shot_prior(settings.prior, settings.task, species,
+                                None if settings.scene is None else _scene(settings).name)
     for obstacle in settings.obstacles:  # a missing, unreadable or open mesh fails before anything runs
         if isinstance(obstacle, FloorSpec):
             obstacle.plane()
@@ -920,14 +916,21 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food
     return layer, points
 
 
-def _segment_prior(seg: ScheduleSegment, species: SpeciesConfig, settings: ShotSettings):
-    """A learned segment's prior: its own, or the task's shipped one; checked for this species."""
+def load_shot_prior(prior: Path | None, task: str, species: SpeciesConfig, scene_name: str | None = None):
+    """The motion prior a learned controller runs: ``prior``, or the shipped one of ``task`` (``shipped_prior``),
+    checked for an observation layout this build writes and for ``species`` (one line otherwise)."""
     from .learn.prior import load_prior
     from .sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSIONS
 
+    loaded = load_prior(prior or shipped_prior(task, species.name, scene_name))
+    loaded.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
+    return loaded
+
+
+def _segment_prior(seg: ScheduleSegment, species: SpeciesConfig, settings: ShotSettings):
+    """A learned segment's prior: its own, or the task's shipped one; checked for this species and its task."""
     scene_name = None if settings.scene is None else _scene(settings).name
-    prior = load_prior(seg.prior or shipped_prior(seg.task, species.name, scene_name))
-    prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, species.name)
+    prior = load_shot_prior(seg.prior, seg.task, species, scene_name)
     if prior.metadata["task"] != seg.task:
         raise UserError(f"[[schedule]] at {seg.start:g} s: prior {prior.path.name} was trained for "
                         f"{prior.metadata['task']}, not {seg.task}; pass a {seg.task} prior or drop prior")

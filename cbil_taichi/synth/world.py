@@ -86,12 +86,9 @@ class SynthWorld:
         """An unbound controller of the world's kind (rules, Boids, or the shipped learned prior)."""
         prior = None
         if self.controller == "learned":
-            from ..learn.prior import load_prior
-            from ..shot import shipped_prior
-            from ..sim.observe import OBS_LAYOUT, OBS_LAYOUT_VERSIONS
+            from ..shot import load_shot_prior
 
-            prior = load_prior(shipped_prior(self.task.name, self.species.name, self.scene_name))
-            prior.check_compatible(OBS_LAYOUT, OBS_LAYOUT_VERSIONS, self.species.name)
+            prior = load_shot_prior(None, self.task.name, self.species, self.scene_name)
         return shot_controller(self.controller, self.task, prior=prior, seed=seed, length_scale=self.length_scale)
 
     def describe_camera(self) -> dict:
