@@ -14,11 +14,12 @@ import numpy as np
 
 from ..cli_support import positive_float, positive_int, prepare_output
 from ..errors import UserError
+from ..synth.spec import ABNORMAL_RGB, NORMAL_RGB
 
 HELP = "find fish in a video or images with a trained detector: COCO-style boxes (.json) and a preview (.mp4)"
 
-NORMAL_BGR = (0, 255, 255)  # yellow: normal fish (the paper's figure)
-ABNORMAL_BGR = (0, 0, 255)  # red: every abnormal class
+NORMAL_BGR = NORMAL_RGB[::-1]  # OpenCV draws in BGR
+ABNORMAL_BGR = ABNORMAL_RGB[::-1]
 
 
 def add_arguments(parser) -> None:

@@ -10,10 +10,8 @@ import cv2
 import numpy as np
 
 from ..atomic import atomic_path
-from .spec import CATEGORIES
+from .spec import ABNORMAL_RGB, CATEGORIES, NORMAL_RGB
 
-YELLOW = (255, 220, 0)
-RED = (230, 20, 20)
 SHEET_CELLS = 16
 SHEET_COLUMNS = 4
 SHEET_CELL_WIDTH = 400
@@ -61,7 +59,7 @@ def contact_sheet(frames: list[np.ndarray], annotations: list[list[dict]]) -> np
         cell = np.ascontiguousarray(cell)
         for a in anns:
             x, y, w, h = (v * scale for v in a["bbox"])
-            colour = YELLOW if a["category_id"] == 1 else RED
+            colour = NORMAL_RGB if a["category_id"] == 1 else ABNORMAL_RGB
             cv2.rectangle(cell, (int(round(x)), int(round(y))), (int(round(x + w)), int(round(y + h))), colour, 1)
         cells.append(cell)
     h, w = cells[0].shape[:2]

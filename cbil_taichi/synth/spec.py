@@ -13,6 +13,10 @@ CATEGORIES = ({"id": 1, "name": "normal"}, {"id": 2, "name": "isolated"}, {"id":
               {"id": 4, "name": "erratic"})
 """Every dataset declares all four, with these ids whatever its fractions, so that datasets agree."""
 CATEGORY_ID = {c["name"]: c["id"] for c in CATEGORIES}
+NORMAL_RGB = (255, 220, 0)
+ABNORMAL_RGB = (230, 20, 20)
+"""Box colours wherever boxes are drawn (the dataset's contact sheet, `cbil detect --preview`): yellow on normal
+fish, red on abnormal ones, as in the paper's figure."""
 DEFAULT_ABNORMAL = "isolated=0.1,lethargic=0.1,erratic=0.1"
 DEFAULT_SCENE = "zebrafish_tank"
 MIN_SIZE, MAX_SIZE = 32, 4096
