@@ -239,7 +239,7 @@ class School:
                 cand[:, [0, 2]] = self._annulus_samples(rng, tries, float(pad[0]))
             gaps = np.linalg.norm(cand[:, None, :] - all_pos[others][None, :, :], axis=2).min(axis=1) \
                 if len(others) else np.full(tries, np.inf)
-            if self.cage.has_obstacles:  # never inside a rock (unless every try is: then the clamp moves it out)
+            if self.cage.has_obstacles:  # not inside a rock (should every try be: it collides and comes back)
                 gaps = np.where(self.cage.obstacles.sample(cand)[0] > float(pad.min()), gaps, -1.0)
             best = cand[int(np.argmax(gaps))]
             new_pos[k] = best
