@@ -452,7 +452,8 @@ def run_shot(settings: ShotSettings, log: Callable[[str], None] = print) -> list
     try:
         written = _write_cache(out, cache, species, rig, instanced, sets=_sets(settings),
                                groups=[(name, files[0]) for name, files in groups_written.items()],
-                               obstacles=export_obstacles(settings, cache.num_frames, cache.fps)) + written
+                               obstacles=export_obstacles(settings, cache.num_frames, cache.fps,
+                                                          shot_cage(settings, species))) + written
     except BaseException:
         for path in written:  # no group files left behind by a shot that was not written
             Path(path).unlink(missing_ok=True)
@@ -520,20 +521,38 @@ def _sets(settings: ShotSettings) -> list:
     return [set_info(path) for path in settings.sets]
 
 
-def export_obstacles(settings: ShotSettings, frames: int, fps: float) -> list:
-    """The shot file's obstacle meshes (``[[obstacle]] mesh``) for the export (exporters/obstacles.ObstacleMesh): a
-    static one in the world, a keyed one in its own frame with its matrix at every frame. Obstacles from a USD set
-    come with the set's reference, and floor planes (infinite) are not written."""
+def export_obstacles(settings: ShotSettings, frames: int, fps: float, cage: CageConfig | None = None) -> list:
+    """The shot file's obstacles for the export (exporters/obstacles.ObstacleMesh): a mesh (``[[obstacle]] mesh``)
+    in the world, or keyed, in its own frame with its matrix at every frame; a floor plane as a square of it (named
+    ``floor``) under the cage (``cage``; without one, 100 m across). Obstacles from a USD set come with the set's
+    reference."""
     from .exporters.obstacles import ObstacleMesh
 
     out = []
     for spec in settings.obstacles:
-        if not isinstance(spec, ObstacleSpec):
-            continue
-        for mesh, motion in spec.parts():
-            matrices = None if motion is None else np.stack([motion.matrix(k / fps) for k in range(frames)])
-            out.append(ObstacleMesh(spec.path.stem, np.asarray(mesh.vertices), np.asarray(mesh.faces), matrices))
+        if isinstance(spec, FloorSpec):
+            out.append(ObstacleMesh("floor", *_floor_square(spec.plane(), cage)))
+        elif isinstance(spec, ObstacleSpec):
+            for mesh, motion in spec.parts():
+                matrices = None if motion is None else np.stack([motion.matrix(k / fps) for k in range(frames)])
+                out.append(ObstacleMesh(spec.path.stem, np.asarray(mesh.vertices), np.asarray(mesh.faces), matrices))
     return out
+
+
+def _floor_square(plane, cage: CageConfig | None) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices [4, 3], faces [2, 3]) of a square in ``plane`` centred under the cage's centre, as wide as the
+    cage's diagonal (a tilted floor still spans it), facing the water."""
+    n = np.asarray(plane.normal, np.float64)
+    half = 50.0 if cage is None else 0.5 * float(np.linalg.norm([cage.width, cage.depth, cage.length]))
+    centre = plane.offset * n  # the plane's point nearest the origin (the cage's axis, at the surface)
+    u = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    corners = np.array([centre + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    if np.dot(np.cross(corners[1] - corners[0], corners[2] - corners[0]), n) < 0:
+        faces = faces[:, ::-1]  # counter-clockwise seen from the water
+    return corners, faces
 
 
 def preview_scenery(settings: ShotSettings):

@@ -12,7 +12,7 @@ __all__ = ["ObstacleMesh", "obstacle_names", "rigid_pose"]
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ObstacleMesh:
-    """An obstacle of the shot for the export: a closed triangle mesh, ``vertices`` [V, 3] (metres) and ``faces``
+    """An obstacle of the shot for the export: a triangle mesh (closed; a floor's square), ``vertices`` [V, 3] (m), ``faces``
     [F, 3], in the world when ``matrices`` is None, else in its own frame placed at frame ``t`` by ``matrices[t]``
     (4x4, world from local, column vectors, a rotation and a translation; one per frame of the shot)."""
 

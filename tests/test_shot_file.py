@@ -191,7 +191,8 @@ def test_obstacle_meshes_are_exported_where_the_fish_saw_them(tmp_path):
     from cbil_taichi.shotfile import load_shot_file
 
     trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(tmp_path / "crate.obj")
-    moving = '\nkeys = [[0, -3, -4, 0, 0], [4, 3, -4, 0, 90]]\n[[obstacle]]\nmesh = "crate.obj"\nposition = [0, -7, 3]'
+    moving = ('\nkeys = [[0, -3, -4, 0, 0], [4, 3, -4, 0, 90]]\n[[obstacle]]\nmesh = "crate.obj"\nposition = [0, -7, 3]'
+              '\n[[obstacle]]\nfloor = -8.5')
     shot = _obstacle_shot(tmp_path, "crate.obj", moving)
     out = tmp_path / "shot.usda"
     result = run_cbil("simulate", shot, "--out", out)
@@ -210,6 +211,11 @@ def test_obstacle_meshes_are_exported_where_the_fish_saw_them(tmp_path):
             world = local @ m[:3, :3].T + m[:3, 3]
             # every exported corner lies on the surface the simulation kept the fish out of, at that frame
             assert np.abs(obstacles.distance(world, frame / fps)).max() < 0.1, (name, frame)
+    floor = UsdGeom.Mesh(stage.GetPrimAtPath("/World/obstacles/floor"))
+    corners = np.asarray(floor.GetPointsAttr().Get(), np.float64)
+    assert np.allclose(corners[:, 1], -8.5) and np.ptp(corners[:, 0]) > 12  # the seabed, under the whole cage
+    a, b, c = corners[np.asarray(floor.GetFaceVertexIndicesAttr().Get())[:3]]
+    assert np.cross(b - a, c - a)[1] > 0  # facing the water
     crate = UsdGeom.Xformable(stage.GetPrimAtPath("/World/obstacles/crate"))
     assert crate.GetLocalTransformation(0).ExtractTranslation()[0] == pytest.approx(-3.0)
     assert crate.GetLocalTransformation(39).ExtractTranslation()[0] > 2.0  # it moves
