@@ -222,9 +222,12 @@ def test_fake_sweep_tables_resume_retries_and_no_ray_left(tmp_path):
 
 
 def slow_trial(trial, folder, threads, evaluations=(), report=None):
-    """Eight updates, half a second apart, whose task return falls with the seed (later trials are worse)."""
+    """Eight updates, half a second apart, whose task return falls with the seed (later trials are worse); a trial
+    starts a second after the one before it, so that the better ones reach each rung first (asynchronous halving
+    judges a trial against those already at the rung: a worse trial arriving first would go on)."""
     from cbil_taichi.sweep.trial import RESULT, write_json
 
+    time.sleep(1.0 * trial.settings["seed"])
     for update in range(1, 9):
         ret = 0.5 - 0.1 * trial.settings["seed"] + 0.01 * update
         report({"update": update, "agent_steps": update * 100, "task_return": ret})
