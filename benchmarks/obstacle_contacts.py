@@ -1,9 +1,11 @@
 """What the controllers do near an obstacle: examples/shots/rock_mill.toml (60 tuna circle past a rock, then
-stream aligned) with its rule controllers, with the shipped priors in their place, and with zero actions.
+stream aligned) with its rule controllers and with the shipped priors in their place, each with the behaviour
+layer's obstacle avoidance (the default) and without it, and with zero actions.
 
-    python benchmarks/obstacle_contacts.py [--seeds 0 1 2] [--prior circling=P.npz alignment=P.npz ...]
+    python benchmarks/obstacle_contacts.py [--seeds 0 1 2 3 4] [--rock X Y Z YAW] [--prior circling=P.npz ...]
 
-``--prior TASK=PATH`` adds a row with those priors in place of the shipped ones for the learned segments (a
+``--rock X Y Z YAW`` moves the shot's rock (metres, degrees): a layout the avoidance was not chosen on.
+``--prior TASK=PATH`` adds rows with those priors in place of the shipped ones for the learned segments (a
 retrained candidate beside the shipped priors, the rules and zero actions, in one run).
 
 Per controller, over seeds (mean and spread): the share of fish-frames in which a fish's head, middle or tail is
@@ -27,10 +29,13 @@ sys.path.insert(0, str(ROOT))
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--rock", type=float, nargs=4, default=None, metavar=("X", "Y", "Z", "YAW"))
     ap.add_argument("--prior", nargs="+", default=[], metavar="TASK=PATH",
                     help="candidate priors for the learned segments, by task")
     args = ap.parse_args()
+    if any("=" not in item for item in args.prior):
+        ap.error("--prior: give TASK=PATH, such as circling=runs/c/prior.npz")
     candidate = dict(item.split("=", 1) for item in args.prior)
     from cbil_taichi.config import load_species
     from cbil_taichi.controllers.base import ZeroController
@@ -42,20 +47,25 @@ def main() -> int:
 
     init_taichi()
     base = load_shot_file(ROOT / "examples" / "shots" / "rock_mill.toml", Path("unused.npz"))
+    if args.rock is not None:
+        rock = dataclasses.replace(base.obstacles[0], position=tuple(args.rock[:3]), yaw_deg=args.rock[3])
+        base = dataclasses.replace(base, obstacles=(rock,) + base.obstacles[1:])
     species = load_species(base.species)
     grid, _ = obstacle_grid(base, shot_cage(base, species), species)
     learned = dataclasses.replace(base, controller="learned",
                                   schedule=tuple(dataclasses.replace(s, controller="learned") for s in base.schedule))
-    rows = [("rules (the example)", base, None), ("shipped priors", learned, None)]
+    rows = [("rules (the example)", base), ("shipped priors", learned)]
     if candidate:
         missing = sorted({s.task for s in base.schedule} - set(candidate))
         if missing:
             ap.error(f"--prior: give a prior for every task of the shot; missing {', '.join(missing)}")
-        given = dataclasses.replace(learned, prior=Path(candidate[base.schedule[0].task]), schedule=tuple(
-            dataclasses.replace(s, prior=Path(candidate[s.task])) for s in learned.schedule))
-        rows.append(("candidate priors", given, None))
+        rows.append(("candidate priors", dataclasses.replace(learned, prior=Path(candidate[base.schedule[0].task]),
+                                                             schedule=tuple(dataclasses.replace(s, prior=Path(candidate[s.task]))
+                                                                            for s in learned.schedule))))
+    rows = [(f"{name}, {'avoidance' if on else 'no avoidance'}", dataclasses.replace(s, avoid_obstacles=on), None)
+            for name, s in rows for on in (True, False)]
     rows.append(("zero actions", base, ZeroController()))
-    print("controller                   pressed against the rock (% of fish-frames)   within 3 m (%)   inside")
+    print("controller                             pressed against the rock (% of fish-frames)   within 3 m (%)   inside")
     for name, settings, controller in rows:
         pressed, near, inside = [], [], 0
         for seed in args.seeds:
@@ -65,8 +75,8 @@ def main() -> int:
             pressed.append(100 * np.mean(d < WALL_MARGIN_BL * cache.body_lengths[None, :] + 0.01))
             near.append(100 * np.mean(d < 3.0))
             inside += int((d <= 0).sum())
-        print(f"{name:<28} {np.mean(pressed):6.2f} +- {np.std(pressed):.2f}  "
-              f"({', '.join(f'{p:.2f}' for p in pressed)})            {np.mean(near):5.1f}        {inside}")
+        print(f"{name:<38} {np.mean(pressed):6.2f} +- {np.std(pressed):.2f}  "
+              f"({', '.join(f'{p:.2f}' for p in pressed)})            {np.mean(near):5.1f}        {inside}", flush=True)
     return 0
 
 

@@ -252,6 +252,9 @@ class ShotSettings:
     SpeedVariation)."""
     speed_variation_seconds: float = 2.0
     """The wander's correlation time, seconds."""
+    avoid_obstacles: bool = True
+    """Every fish steers round the obstacles whatever its controller (behaviour/rules.py ObstacleAvoidance); False:
+    each controller on its own (the clamp still keeps every body out)."""
     mode: str | None = None
     """Birds: 'fly' or 'walk' in place of the species' own mode (the same birds on the ground)."""
     decision_period: int = 1
@@ -540,11 +543,11 @@ def export_obstacles(settings: ShotSettings, frames: int, fps: float, cage: Cage
 
 
 def _floor_square(plane, cage: CageConfig | None) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices [4, 3], faces [2, 3]) of a square in ``plane`` centred under the cage's centre, as wide as the
-    cage's diagonal (a tilted floor still spans it), facing the water."""
+    """(vertices [4, 3], faces [2, 3]) of a square in ``plane`` centred on its point under the cage's axis, as wide
+    as the cage's diagonal (a tilted floor still spans it), facing the water."""
     n = np.asarray(plane.normal, np.float64)
     half = 50.0 if cage is None else 0.5 * float(np.linalg.norm([cage.width, cage.depth, cage.length]))
-    centre = plane.offset * n  # the plane's point nearest the origin (the cage's axis, at the surface)
+    centre = np.asarray(plane.point, np.float64)  # (0, height, 0): on the cage's axis
     u = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
     u /= np.linalg.norm(u)
     v = np.cross(n, u)
@@ -733,6 +736,11 @@ def _check(settings: ShotSettings, need_prior: bool = True):
     task = TaskConfig(name=settings.task, direction=settings.direction,
                       min_target_speed=settings.target_speed, max_target_speed=settings.target_speed)
     prior = None
+    if not (np.isfinite(settings.speed_variation) and 0.0 <= settings.speed_variation <= 0.5):
+        raise UserError(f"speed_variation = {settings.speed_variation!r}: give a fraction in [0, 0.5] "
+                        "(0.05: each fish's speed wanders by 5 %)")
+    if not (np.isfinite(settings.speed_variation_seconds) and settings.speed_variation_seconds > 0):
+        raise UserError(f"speed_variation_s = {settings.speed_variation_seconds!r}: give a time > 0 seconds")
     if settings.controller == "learned" and need_prior:
         prior = load_shot_prior(settings.prior, settings.task, species,
                                 None if settings.scene is None else _scene(settings).name)
@@ -776,7 +784,8 @@ def _simulate(settings: ShotSettings, species: SpeciesConfig, task: TaskConfig, 
         points = [SchoolPoints(school)]
         groups = _start_groups(settings, cage, field, prey=points[0])
         points += [g.points for g in groups]
-    if builtin and (settings.schedule or settings.predators or groups):
+    if builtin and (settings.schedule or settings.predators or groups or settings.speed_variation > 0
+                    or settings.obstacles and settings.avoid_obstacles):
         flee = [rule for g in groups for rule in g.flight_rules()]
         controller, predator_points = _behaviour_layer(settings, species, controller, food, extra_rules=flee)
         extra.update(predator_points)
@@ -900,7 +909,7 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food
     from .behaviour.keyframes import Keyframes
     from .behaviour.layer import BehaviourLayer, Segment
     from .behaviour.paths import TargetSeek
-    from .behaviour.rules import PredatorFlight, SpeedVariation
+    from .behaviour.rules import ObstacleAvoidance, PredatorFlight, SpeedVariation
 
     paths = {p.name: p for p in settings.paths}
 
@@ -927,7 +936,9 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food
     # first: fleeing fish sprint at top speed, and abnormal ones keep their own speed, whatever the wander
     variation = [SpeedVariation(settings.speed_variation, settings.speed_variation_seconds, settings.seed)] \
         if settings.speed_variation > 0 else []
-    layer = BehaviourLayer(segments, variation + rules + list(extra_rules), start_time=-settings.preroll)
+    # after the controllers' blend, before the predators: a fleeing fish may still pass close to a rock
+    avoidance = [ObstacleAvoidance()] if settings.avoid_obstacles and settings.obstacles else []
+    layer = BehaviourLayer(segments, variation + avoidance + rules + list(extra_rules), start_time=-settings.preroll)
     layer.name = " -> ".join(f"{s.name} ({s.controller.name})" for s in segments)
     points = {}
     for i, rule in enumerate(rules):

@@ -1,7 +1,7 @@
 """A shot file: `cbil simulate shot.toml --out shot.usda` (docs/shots.md documents every field).
 
     [shot]          species, fish, seconds, fps, seed, preroll, start, decision_period, speed_variation (0-0.5),
-                    speed_variation_s (s)
+                    speed_variation_s (s), avoid_obstacles
     [volume]        the cage: shape (box, cylinder, ring), width, length, depth, inner_width (m), surface
     [[schedule]]    start (s), behaviour (a task), controller (learned | rules | boids), blend (s), seed,
                     direction, speed (m/s, circling), prior (.npz), path (a [path]'s name), target =
@@ -39,7 +39,7 @@ from .shot import (STARTS, FloorSpec, FoodSpec, ObstacleSpec, PathSpec, Predator
 
 SHOT_FIELDS = {"species": str, "fish": int, "seconds": (int, float), "fps": (int, float), "seed": int,
                "preroll": (int, float), "start": str, "decision_period": int, "speed_variation": (int, float),
-               "speed_variation_s": (int, float)}
+               "speed_variation_s": (int, float), "avoid_obstacles": bool}
 VOLUME_FIELDS = tuple(f.name for f in dataclasses.fields(CageConfig))
 SEGMENT_FIELDS = ("start", "behaviour", "controller", "blend", "seed", "direction", "speed", "prior", "path", "target",
                   "target_radius")
@@ -66,13 +66,8 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
     shot = _table(data, "shot", where)
     _known(shot, SHOT_FIELDS, f"{where} [shot]")
     for key, kind in SHOT_FIELDS.items():
-        if key in shot and (not isinstance(shot[key], kind) or isinstance(shot[key], bool)):
+        if key in shot and (not isinstance(shot[key], kind) or isinstance(shot[key], bool) and kind is not bool):
             raise UserError(f"{where} [shot] {key} = {shot[key]!r}: give a {_kind(kind)}")
-    if not 0.0 <= shot.get("speed_variation", 0.0) <= 0.5:
-        raise UserError(f"{where} [shot] speed_variation = {shot['speed_variation']!r}: give a fraction in [0, 0.5] "
-                        "(0.05: each fish's speed wanders by 5 %)")
-    if not (np.isfinite(shot.get("speed_variation_s", 1.0)) and shot.get("speed_variation_s", 1.0) > 0.0):
-        raise UserError(f"{where} [shot] speed_variation_s = {shot['speed_variation_s']!r}: give a time > 0 seconds")
     if shot.get("start", "shot") not in STARTS:
         raise UserError(f"{where} [shot] start = {shot['start']!r}: give one of {', '.join(STARTS)}")
     volume = _table(data, "volume", where)
@@ -91,11 +86,11 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
                     obstacles=tuple(obstacles), sets=_sets_used(paths, predators, obstacles), food=tuple(food),
                     groups=tuple(groups))
     for key in ("species", "fish", "seconds", "fps", "seed", "preroll", "start", "decision_period",
-                "speed_variation"):
+                "speed_variation", "avoid_obstacles"):
         if key in shot:
             settings[key] = shot[key]
     if "speed_variation_s" in shot:
-        settings["speed_variation_seconds"] = float(shot["speed_variation_s"])
+        settings["speed_variation_seconds"] = shot["speed_variation_s"]
     if volume:
         from .config import default_cage, load_species
 
@@ -113,7 +108,7 @@ def load_shot_file(path: str | Path, out: Path, preview: Path | None = None,
 
 
 def _kind(kind) -> str:
-    return {str: "string", int: "whole number"}.get(kind, "number")
+    return {str: "string", int: "whole number", bool: "true or false"}.get(kind, "number")
 
 
 def _table(data: dict, key: str, where: str) -> dict:

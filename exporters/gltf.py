@@ -519,6 +519,8 @@ def _obstacles(b: _Builder, obstacles, frames: int, nodes: list, meshes: list, m
         face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area-weighted
         for k in range(3):
             np.add.at(normals, faces[:, k], face_normals)
+        flat = np.linalg.norm(normals, axis=1) < 1e-12  # faces that cancel (a two-sided sheet): any unit normal
+        normals[flat] = (0.0, 1.0, 0.0)
         materials.append({"name": "obstacle", "pbrMetallicRoughness": {
             "baseColorFactor": [*map(float, obstacle.color), 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.9}})
         meshes.append({"name": name, "primitives": [

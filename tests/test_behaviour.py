@@ -152,12 +152,13 @@ class _HoldSpeed(Controller):
         return np.stack([a0, np.zeros_like(a0), np.zeros_like(a0)], axis=1).astype(np.float32)
 
 
-def _speeds(variation, blend, seconds=30.0, switch=15.0):
+def _speeds(variation, blend, seconds=30.0, switch=15.0, speeds=(1.0, 1.3)):
     from cbil_taichi.behaviour.rules import SpeedVariation
 
-    school = _SpeedSchool()
+    school = _SpeedSchool(speed=speeds[0])
     rules = [SpeedVariation(variation, 2.0, seed=4)] if variation else []
-    layer = BehaviourLayer([Segment(0.0, _HoldSpeed(1.0)), Segment(switch, _HoldSpeed(1.3), blend=blend)], rules)
+    layer = BehaviourLayer([Segment(0.0, _HoldSpeed(speeds[0])), Segment(switch, _HoldSpeed(speeds[1]), blend=blend)],
+                           rules)
     layer.bind(school)
     out = []
     for _ in range(int(seconds / school.dt)):
@@ -188,3 +189,31 @@ def test_with_speed_variation_a_blend_changes_speed_as_the_segments_do_and_an_ab
     assert ratio(_speeds(0.03, 3.0), 3.0) <= 1.5
     assert ratio(_speeds(0.03, 0.0), 0.0) > 1.5
     assert ratio(_speeds(0.0, 3.0), 3.0) == np.inf  # no variation: no blend between two speeds can pass
+
+
+@pytest.mark.parametrize("blend", [2.0, 3.0, 6.0])
+def test_a_blend_across_the_whole_speed_range_arrives_within_it_without_a_catch_up(blend):
+    v = _speeds(0.0, blend, seconds=15.0 + blend + 2.0, switch=15.0, speeds=(0.8, 1.5))  # tuna: 0.8 to 1.5 m/s
+    at_end = int(round((15.0 + blend) * 30))
+    assert abs(v[at_end - 1].mean() - 1.5) < 0.01  # there by the blend's end
+    steps = np.abs(np.diff(v, axis=0)).max(axis=1)  # [T - 1], the largest over the fish
+    assert steps[at_end:].max() < 1e-6  # and nothing left to catch up after it
+    peak = min(1.0, 1.6 * 0.7 / (blend * 1.0))
+    assert steps[:at_end].max() <= peak / 30 + 1e-6  # at most the peak share of the species' acceleration
+    start = int(15.0 * 30)
+    assert steps[start] < 0.2 * steps[start:at_end].max()  # starting gently
+
+
+def test_a_controller_that_fails_leaves_the_school_with_its_real_speeds():
+    from cbil_taichi.behaviour.rules import SpeedVariation
+
+    class Broken(Controller):
+        def act(self, school):
+            raise RuntimeError("broken")
+
+    school = _SpeedSchool(speed=1.0)
+    layer = BehaviourLayer([Segment(0.0, Broken())], [SpeedVariation(0.3, 2.0, seed=1)])
+    layer.bind(school)
+    with pytest.raises(RuntimeError, match="broken"):
+        layer.act(school)
+    assert np.all(school.speed.to_numpy() == 1.0)

@@ -83,6 +83,14 @@ BAD = {
     "nan obstacle position": (SHOT.format(second="alignment", extra="") + '\n[[obstacle]]\nmesh = "s.toml"\n'
                               'position = [nan, 0, 0]\n', "position = [nan"),
     "bad target": (SHOT.format(second="aggregation", extra="target = [[0, 0, -4]]"), "target: give rows"),
+    "speed variation too large": (SHOT.replace("seed = 2\n", "seed = 2\nspeed_variation = 0.9\n").format(
+        second="alignment", extra=""), "speed_variation = 0.9: give a fraction in [0, 0.5]"),
+    "speed variation a string": (SHOT.replace("seed = 2\n", 'seed = 2\nspeed_variation = "some"\n').format(
+        second="alignment", extra=""), "speed_variation = 'some': give a number"),
+    "speed variation time 0": (SHOT.replace("seed = 2\n", "seed = 2\nspeed_variation_s = 0\n").format(
+        second="alignment", extra=""), "speed_variation_s = 0: give a time > 0 seconds"),
+    "avoid obstacles not a bool": (SHOT.replace("seed = 2\n", "seed = 2\navoid_obstacles = 1\n").format(
+        second="alignment", extra=""), "avoid_obstacles = 1: give a true or false"),
 }
 DROP = "\n[[food]]\ntime = 1\nposition = [0, 0, 0]\ncount = 10\n"
 BAD.update({  # [[food]] drops (the shot lasts 4 s in a 12 m x 9 m cylinder)

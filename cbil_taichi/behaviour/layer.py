@@ -2,9 +2,9 @@
 
 A shot's behaviour is a schedule of segments, each a controller from its start time on. In a segment's first
 ``blend`` seconds the fish's action is the smoothstep blend of the outgoing and the incoming controller's
-actions (both act in those steps), its speed command held to the acceleration that crosses the species' speed
-range within the blend (:func:`blend_speed_share`), so that turning rate and speed change as gradually as inside a
-segment;
+actions (both act in those steps) for turning, and the incoming controller's speed command held to the
+acceleration that crosses the species' speed range within the blend (:func:`blend_speed_share`), so that turning
+rate and speed change as gradually as inside a segment;
 the swim and flap cycles are integrated from the speeds afterwards (rigs/swim.py), so they stay continuous.
 After the blend, each per-fish rule (rules.py: speed variation, predator flight; abnormal fish) replaces part of
 each fish's action by its own, by a weight in [0, 1] per fish; a rule with a ``perceive`` method also sets what the
@@ -30,19 +30,23 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-BLEND_RATE = 1.5
-"""The steepest slope of the smoothstep (3/2): a blend may change speed at most this many times as fast as
-crossing the species' whole speed range over the blend would."""
+BLEND_RATE = 1.6
+"""At its peak, mid-blend, a blend may change speed this many times as fast as crossing the species' whole speed
+range over the blend would: the smoothstep's steepest slope (1.5) and a little room, so that the whole range is
+crossed within the blend."""
 
 
-def blend_speed_share(school, blend: float) -> float:
-    """The share of the species' acceleration a blend of ``blend`` seconds may use (<= 1): enough to cross the whole
-    speed range within the blend at the smoothstep's steepest slope, and no more. Two controllers that each reach
-    their own speed as fast as allowed would otherwise blend into a speed that lags while the outgoing one holds
-    on and then jumps at full acceleration at the end of the blend (the blended command is the mix of two
-    saturated ones)."""
+def blend_speed_share(school, blend: float, x: float) -> float:
+    """The share of the species' acceleration a blend of ``blend`` seconds may use at ``x`` (0-1) of its way: shaped
+    as the smoothstep's slope, 0 at both ends and ``BLEND_RATE`` times the whole speed range over the blend in the
+    middle (at most 1), so that any change of speed starts and ends gently and is done within the blend. In a blend
+    the fish takes the incoming controller's speed command within that share (turning is blended): blending the two
+    speed commands instead makes the speed lag while the outgoing controller holds on to its own, then jump at full
+    acceleration at the blend's end (the mix of two saturated commands), or after it."""
     accel = school.max_dv / max(school.dt, 1e-9)
-    return float(min(1.0, BLEND_RATE * (school.max_speed - school.min_speed) / (max(blend, 1e-9) * max(accel, 1e-9))))
+    peak = BLEND_RATE * (school.max_speed - school.min_speed) / (max(blend, 1e-9) * max(accel, 1e-9))
+    x = min(max(float(x), 0.0), 1.0)
+    return float(min(1.0, peak * 4.0 * x * (1.0 - x)))
 
 
 @dataclasses.dataclass
@@ -95,6 +99,9 @@ class BehaviourLayer(Controller):
     def reset(self) -> None:
         for segment in self.segments:
             segment.controller.reset()
+        if getattr(self, "school", None) is not None:
+            for rule in self.rules:  # their state (a speed variation's wander) starts again too
+                rule.bind(self.school)
         self.steps = 0
 
     @property
@@ -115,16 +122,24 @@ class BehaviourLayer(Controller):
 
     def act(self, school) -> np.ndarray:
         t = self.time
-        for rule in self.rules:
-            if hasattr(rule, "perceive"):  # a rule that changes what the controllers see (rules.SpeedVariation)
-                rule.perceive(school)
-        k = self.segment_at(t)
-        actions = self.segments[k].act(school, t)
-        w = self.blend_weight(t)
-        if w < 1.0:
-            before = self.segments[k - 1].act(school, t)
-            actions = (1.0 - w) * before + w * actions
-            actions[:, 0] = np.clip(actions[:, 0], -1.0, 1.0) * blend_speed_share(school, self.segments[k].blend)
+        seeing = [rule for rule in self.rules if hasattr(rule, "perceive")]  # rules.SpeedVariation
+        for rule in seeing:
+            rule.perceive(school)
+        try:
+            k = self.segment_at(t)
+            actions = self.segments[k].act(school, t)
+            w = self.blend_weight(t)
+            if w < 1.0:
+                before = self.segments[k - 1].act(school, t)
+                seg = self.segments[k]
+                share = blend_speed_share(school, seg.blend, (t + 0.5 * school.dt - seg.start) / seg.blend)
+                speed = np.clip(actions[:, 0], -share, share)  # the incoming speed, at a bounded acceleration
+                actions = (1.0 - w) * before + w * actions
+                actions[:, 0] = speed
+        except BaseException:
+            for rule in seeing:  # the School as it was: a caller that goes on sees its real state
+                rule.restore(school)
+            raise
         for rule in self.rules:
             actions = rule.apply(school, actions, t)
         self.steps += 1

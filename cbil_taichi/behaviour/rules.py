@@ -30,15 +30,17 @@ def steer_actions(school, desired: np.ndarray, desired_speed: np.ndarray, rows=N
 @dataclasses.dataclass
 class SpeedVariation:
     """No fish swims at exactly one speed: each fish's speed wanders around the one its controller would hold, by
-    the factor 1 + u, u an Ornstein-Uhlenbeck process of its own (standard deviation ``fraction``, correlation time
-    ``seconds``; its own random stream from ``seed``). Speed only: turning is left alone.
+    the factor exp(u), u an Ornstein-Uhlenbeck process of its own (standard deviation ``fraction``, correlation time
+    ``seconds``; its own random stream from ``seed``): about 1 +- ``fraction``, and never 0 or below. Speed only:
+    turning is left alone.
 
-    The controllers act on each fish's *base* speed, v / (1 + u) (:meth:`perceive` puts it in the School for the
-    controller call; :meth:`apply` puts the real speeds back): a controller that corrects every deviation from its
-    target at once, as the rule controllers do, would otherwise fight the wander, and saturate its acceleration
-    where the wander is larger than one step's change. The speed command then asks for the controller's next base
-    speed times 1 + u, within the species' acceleration. A rule controller, which holds one speed exactly inside a
-    segment, then varies as a school does; a blend between two speeds stays within that variation."""
+    The controllers act on each fish's *base* speed, v / exp(u) (:meth:`perceive` puts it in the School for the
+    controller call; :meth:`apply` puts the real speeds back, :meth:`restore` too if a controller fails): a
+    controller that corrects every deviation from its target at once, as the rule controllers do, would otherwise
+    fight the wander, and saturate its acceleration where the wander is larger than one step's change. The speed
+    command then asks for the controller's next base speed times exp(u), within the species' acceleration. A rule
+    controller, which holds one speed exactly inside a segment, then varies as a school does; a blend between two
+    speeds stays within that variation."""
 
     fraction: float = 0.05
     seconds: float = 2.0
@@ -60,7 +62,13 @@ class SpeedVariation:
     def perceive(self, school) -> None:
         """Show the controllers each fish's base speed (call :meth:`apply` after they acted)."""
         self.actual = school.speed.to_numpy()
-        school.speed.from_numpy((self.actual / (1.0 + self.u)).astype(np.float32))
+        school.speed.from_numpy((self.actual / np.exp(self.u)).astype(np.float32))
+
+    def restore(self, school) -> None:
+        """Put the real speeds back without acting (the controllers failed between perceive and apply)."""
+        if self.actual is not None:
+            school.speed.from_numpy(self.actual)
+            self.actual = None
 
     def apply(self, school, actions: np.ndarray, t: float) -> np.ndarray:
         if self.actual is None:
@@ -68,11 +76,51 @@ class SpeedVariation:
         actual, self.actual = self.actual, None
         school.speed.from_numpy(actual)
         max_dv = max(school.max_dv, 1e-9)
-        base = actual / (1.0 + self.u) + np.asarray(actions[:, 0], np.float64) * max_dv
+        base = actual / np.exp(self.u) + np.asarray(actions[:, 0], np.float64) * max_dv
         self.u = self.decay * self.u + self.fraction * np.sqrt(1.0 - self.decay ** 2) * \
             self.rng.standard_normal(len(self.u))
         out = np.array(actions, np.float32, copy=True)
-        out[:, 0] = np.clip((base * (1.0 + self.u) - actual) / max_dv, -1.0, 1.0)
+        out[:, 0] = np.clip((base * np.exp(self.u) - actual) / max_dv, -1.0, 1.0)
+        return out
+
+
+@dataclasses.dataclass
+class ObstacleAvoidance:
+    """Every fish steers round the shot's obstacles, whatever its controller: Reynolds' containment, as the rule
+    controllers meet a wall. The obstacle's push where the fish is and where it will be ``ahead_s`` seconds on, each
+    growing quadratically from 0 at ``look_bl`` body lengths to 1 at the surface, along the obstacle's normal there;
+    the fish turns towards its heading plus ``weight`` times the push, and that turn replaces its controller's by
+    min(1, |push|). Speed is left to the controller. Walls are not included: every controller, learned or not, meets
+    them on its own. The numbers are the rule controllers' (controllers/task_rules.py: ``walls`` 3, ``wall_look``
+    1.5 m for a 1 m tuna). Weighting the probe ahead by how squarely the fish heads into the obstacle, as the rules
+    do for walls, held fish at the rock longer (docs/shots.md)."""
+
+    look_bl: float = 1.5
+    ahead_s: float = 1.0
+    weight: float = 3.0
+
+    def bind(self, school) -> None:
+        self.school = school
+
+    def apply(self, school, actions: np.ndarray, t: float) -> np.ndarray:
+        if not school.cage.has_obstacles:
+            return actions
+        pos, fwd, speed = school.pos.to_numpy(), school.fwd.to_numpy(), school.speed.to_numpy()
+        look = self.look_bl * school.body_length.to_numpy()
+        push = np.zeros_like(pos)
+        for p in (pos, pos + self.ahead_s * speed[:, None] * fwd):
+            dist, grad = school.cage.obstacles.sample(p)
+            normal = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-9)
+            w = np.clip(1.0 - np.maximum(dist, 0.0) / look, 0.0, 1.0) ** 2
+            push += normal * w[:, None]
+        strength = np.linalg.norm(push, axis=1)
+        rows = np.flatnonzero(strength > 1e-6)
+        if len(rows) == 0:
+            return actions
+        turn = steer_actions(school, fwd[rows] + self.weight * push[rows], speed[rows], rows=rows)
+        w = np.minimum(strength[rows], 1.0)[:, None]
+        out = np.array(actions, np.float32, copy=True)
+        out[rows, 1:] = (1.0 - w) * out[rows, 1:] + w * turn[:, 1:]
         return out
 
 
