@@ -52,3 +52,36 @@ def test_no_fish_body_enters_the_rock(tmp_path, controller):
     assert _deepest(tmp_path, controller, with_rock=True) < 0.02  # the sphere's facets lie within 1 cm of it
     if controller == "zeros":
         assert _deepest(tmp_path, controller, with_rock=False) > 1.0  # the check can fail
+
+
+def _pressed_share(tmp_path, avoid: bool) -> float:
+    """Fish-frames with the clamp holding a body point at the rock, 16 tuna that do nothing but head at its centre
+    at top speed, through a behaviour layer with or without its obstacle avoidance (6 s)."""
+    from cbil_taichi.animate import record
+    from cbil_taichi.behaviour.layer import BehaviourLayer, Segment
+    from cbil_taichi.behaviour.rules import ObstacleAvoidance
+    from cbil_taichi.config import CageConfig, SimConfig, load_species
+    from cbil_taichi.controllers.base import ZeroController
+    from cbil_taichi.sim.school import WALL_MARGIN_BL, School
+
+    n = 16
+    tuna = load_species("tuna")
+    field = _rock_field(tmp_path)
+    school = School(tuna, CageConfig(), SimConfig(num_agents=n, seed=3), obstacles=field)
+    angle = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    positions = np.column_stack([4.5 * np.cos(angle), np.full(n, CENTRE[1]), 4.5 * np.sin(angle)])
+    school.set_state(positions, yaw=np.arctan2(np.sin(angle), -np.cos(angle)), pitch=np.zeros(n),
+                     speeds=np.full(n, tuna.max_speed))
+    layer = BehaviourLayer([Segment(0.0, ZeroController())], [ObstacleAvoidance()] if avoid else [])
+    cache = record(school, layer, 6.0, fps=30)
+    from cbil_taichi.behaviour.checks import body_points
+
+    points = body_points(cache.positions, cache.orientations, cache.body_lengths)  # [T, N, 3 points, 3]
+    d = field.sample(points.reshape(-1, 3))[0].reshape(points.shape[:3]).min(axis=2)
+    return float(np.mean(d < WALL_MARGIN_BL * cache.body_lengths[None, :] + 0.01))
+
+
+def test_obstacle_avoidance_turns_fish_that_do_nothing_off_a_rock(tmp_path):
+    without, with_it = _pressed_share(tmp_path, False), _pressed_share(tmp_path, True)
+    assert without > 0.3  # heading straight at it, they end up held against it
+    assert with_it < 0.2 * without
