@@ -736,11 +736,12 @@ def _check(settings: ShotSettings, need_prior: bool = True):
     task = TaskConfig(name=settings.task, direction=settings.direction,
                       min_target_speed=settings.target_speed, max_target_speed=settings.target_speed)
     prior = None
-    if not (np.isfinite(settings.speed_variation) and 0.0 <= settings.speed_variation <= 0.5):
-        raise UserError(f"speed_variation = {settings.speed_variation!r}: give a fraction in [0, 0.5] "
+    variation, seconds = settings.speed_variation, settings.speed_variation_seconds
+    if not (isinstance(variation, (int, float)) and np.isfinite(variation) and 0.0 <= variation <= 0.5):
+        raise UserError(f"speed_variation = {variation!r}: give a fraction in [0, 0.5] "
                         "(0.05: each fish's speed wanders by 5 %)")
-    if not (np.isfinite(settings.speed_variation_seconds) and settings.speed_variation_seconds > 0):
-        raise UserError(f"speed_variation_s = {settings.speed_variation_seconds!r}: give a time > 0 seconds")
+    if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
+        raise UserError(f"speed_variation_s (speed_variation_seconds) = {seconds!r}: give a time > 0 seconds")
     if settings.controller == "learned" and need_prior:
         prior = load_shot_prior(settings.prior, settings.task, species,
                                 None if settings.scene is None else _scene(settings).name)
@@ -1048,6 +1049,8 @@ def _step_food(food) -> np.ndarray:
 
 def _task_colors(cache, controller, task: TaskConfig):
     """Chasing shots colour dominant fish red and subordinates yellow (displayColor)."""
+    if task.name == "chasing" and hasattr(controller, "segments"):  # a behaviour layer: its first segment's
+        controller = controller.segments[0].controller
     if task.name != "chasing" or not hasattr(controller, "tasks"):
         return cache
     rank = controller.tasks.rank.to_numpy()[: cache.num_agents]
@@ -1081,7 +1084,10 @@ def _start_groups(settings, cage, field, prey) -> list:
         extra = {}
         layer, _ = _behaviour_layer(one, species, first)
         if spec.chase:
-            layer.rules.append(Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed))
+            chase = Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed)
+            # before the obstacle avoidance, so that a hunter heading for a rock still turns off it
+            after = [k for k, rule in enumerate(layer.rules) if type(rule).__name__ == "ObstacleAvoidance"]
+            layer.rules.insert(after[0] if after else len(layer.rules), chase)
         runs.append(GroupRun(spec, one, species, task, school, layer, SchoolPoints(school), extra))
     return runs
 

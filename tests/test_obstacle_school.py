@@ -85,3 +85,28 @@ def test_obstacle_avoidance_turns_fish_that_do_nothing_off_a_rock(tmp_path):
     without, with_it = _pressed_share(tmp_path, False), _pressed_share(tmp_path, True)
     assert without > 0.3  # heading straight at it, they end up held against it
     assert with_it < 0.2 * without
+
+
+def test_over_a_floor_avoidance_only_pitches_up_and_leaves_the_controllers_turn():
+    from cbil_taichi.behaviour.layer import BehaviourLayer, Segment
+    from cbil_taichi.behaviour.rules import ObstacleAvoidance
+    from cbil_taichi.config import CageConfig, SimConfig, load_species
+    from cbil_taichi.controllers.base import Controller
+    from cbil_taichi.sim.obstacles import FloorPlane, ObstacleField, ObstacleSet
+    from cbil_taichi.sim.school import School
+
+    class TurnLeft(Controller):
+        def act(self, school):
+            return np.tile(np.float32([0.0, 1.0, 0.0]), (school.num_agents, 1))
+
+    n = 4
+    tuna = load_species("tuna")
+    field = ObstacleField(ObstacleSet(planes=[FloorPlane((0.0, -8.0, 0.0))]))
+    school = School(tuna, CageConfig(), SimConfig(num_agents=n, seed=3), obstacles=field)
+    school.set_state(np.column_stack([np.linspace(-2, 2, n), np.full(n, -7.5), np.zeros(n)]), yaw=np.zeros(n),
+                     pitch=np.zeros(n), speeds=np.full(n, tuna.min_speed))
+    layer = BehaviourLayer([Segment(0.0, TurnLeft())], [ObstacleAvoidance()])
+    layer.bind(school)
+    actions = layer.act(school)
+    assert np.allclose(actions[:, 1], 1.0)  # its turn, untouched by a push that is straight up
+    assert np.all(actions[:, 2] > 0.1)  # and it pitches up off the floor

@@ -88,7 +88,7 @@ BAD = {
     "speed variation a string": (SHOT.replace("seed = 2\n", 'seed = 2\nspeed_variation = "some"\n').format(
         second="alignment", extra=""), "speed_variation = 'some': give a number"),
     "speed variation time 0": (SHOT.replace("seed = 2\n", "seed = 2\nspeed_variation_s = 0\n").format(
-        second="alignment", extra=""), "speed_variation_s = 0: give a time > 0 seconds"),
+        second="alignment", extra=""), "speed_variation_s (speed_variation_seconds) = 0: give a time > 0 seconds"),
     "avoid obstacles not a bool": (SHOT.replace("seed = 2\n", "seed = 2\navoid_obstacles = 1\n").format(
         second="alignment", extra=""), "avoid_obstacles = 1: give a true or false"),
 }
@@ -227,3 +227,15 @@ def test_obstacle_meshes_are_exported_where_the_fish_saw_them(tmp_path):
     crate = UsdGeom.Xformable(stage.GetPrimAtPath("/World/obstacles/crate"))
     assert crate.GetLocalTransformation(0).ExtractTranslation()[0] == pytest.approx(-3.0)
     assert crate.GetLocalTransformation(39).ExtractTranslation()[0] > 2.0  # it moves
+
+
+@pytest.mark.parametrize("variation", [0.0, 0.03])
+def test_a_chasing_shot_colours_dominant_and_subordinate_fish_through_the_behaviour_layer(tmp_path, variation):
+    from cbil_taichi.shot import DOMINANT_COLOR, SUBORDINATE_COLOR, ShotSettings, simulate_shot
+
+    settings = ShotSettings(out=tmp_path / "c.npz", task="chasing", controller="rules", fish=8, seconds=0.5, fps=10,
+                            speed_variation=variation)
+    cache, _ = simulate_shot(settings)
+    dominant = np.all(np.isclose(cache.colors, DOMINANT_COLOR, atol=1e-6), axis=1)
+    subordinate = np.all(np.isclose(cache.colors, SUBORDINATE_COLOR, atol=1e-6), axis=1)
+    assert np.all(dominant | subordinate) and dominant.any() and subordinate.any()

@@ -138,7 +138,8 @@ class BehaviourLayer(Controller):
                 actions[:, 0] = speed
         except BaseException:
             for rule in seeing:  # the School as it was: a caller that goes on sees its real state
-                rule.restore(school)
+                if hasattr(rule, "restore"):
+                    rule.restore(school)
             raise
         for rule in self.rules:
             actions = rule.apply(school, actions, t)

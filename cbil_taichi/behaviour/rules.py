@@ -90,8 +90,9 @@ class ObstacleAvoidance:
     controllers meet a wall. The obstacle's push where the fish is and where it will be ``ahead_s`` seconds on, each
     growing quadratically from 0 at ``look_bl`` body lengths to 1 at the surface, along the obstacle's normal there;
     the fish turns towards its heading plus ``weight`` times the push, and that turn replaces its controller's by
-    min(1, |push|). Speed is left to the controller. Walls are not included: every controller, learned or not, meets
-    them on its own. The numbers are the rule controllers' (controllers/task_rules.py: ``walls`` 3, ``wall_look``
+    min(1, |push|), its yaw by the push's horizontal share and its pitch by the vertical (over a floor, a fish keeps
+    its controller's turns and only pitches up). The probe ahead sees a moving obstacle where it will be. Speed is left
+    to the controller. Walls are not included: every controller, learned or not, meets them on its own. The numbers are the rule controllers' (controllers/task_rules.py: ``walls`` 3, ``wall_look``
     1.5 m for a 1 m tuna). Weighting the probe ahead by how squarely the fish heads into the obstacle, as the rules
     do for walls, held fish at the rock longer (docs/shots.md)."""
 
@@ -107,20 +108,25 @@ class ObstacleAvoidance:
             return actions
         pos, fwd, speed = school.pos.to_numpy(), school.fwd.to_numpy(), school.speed.to_numpy()
         look = self.look_bl * school.body_length.to_numpy()
+        field = school.cage.obstacles
         push = np.zeros_like(pos)
-        for p in (pos, pos + self.ahead_s * speed[:, None] * fwd):
-            dist, grad = school.cage.obstacles.sample(p)
+        for p, when in ((pos, field.time), (pos + self.ahead_s * speed[:, None] * fwd, field.time + self.ahead_s)):
+            dist, grad = field.obstacles.sample(p, when)
             normal = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-9)
             w = np.clip(1.0 - np.maximum(dist, 0.0) / look, 0.0, 1.0) ** 2
             push += normal * w[:, None]
+        if school.walking:
+            push[:, 1] = 0.0  # on the ground: round the obstacle, never up
         strength = np.linalg.norm(push, axis=1)
         rows = np.flatnonzero(strength > 1e-6)
         if len(rows) == 0:
             return actions
         turn = steer_actions(school, fwd[rows] + self.weight * push[rows], speed[rows], rows=rows)
-        w = np.minimum(strength[rows], 1.0)[:, None]
+        w = np.minimum(strength[rows], 1.0)
+        level = np.hypot(push[rows, 0], push[rows, 2]) / strength[rows]  # the push's horizontal share
         out = np.array(actions, np.float32, copy=True)
-        out[rows, 1:] = (1.0 - w) * out[rows, 1:] + w * turn[:, 1:]
+        for c, share in ((1, level), (2, np.abs(push[rows, 1]) / strength[rows])):
+            out[rows, c] = (1.0 - w * share) * out[rows, c] + w * share * turn[:, c]
         return out
 
 
