@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 
+from ..sim.orientation import forward_from_angles_np
 from .keyframes import Keyframes
 from .layer import smoothstep
 
@@ -89,10 +90,9 @@ class ObstacleAvoidance:
     """Every fish steers round the shot's obstacles, whatever its controller: Reynolds' containment, as the rule
     controllers meet a wall. The obstacle's push where the fish is and where it will be ``ahead_s`` seconds on, each
     growing quadratically from 0 at ``look_bl`` body lengths to 1 at the surface, along the obstacle's normal there;
-    the fish turns towards its heading plus ``weight`` times the push, and that turn replaces its controller's by
-    min(1, |push|), its yaw by the push's horizontal share and its pitch by the vertical (over a floor, a fish keeps
-    its controller's turns and only pitches up). The probe ahead sees a moving obstacle where it will be. Speed is left
-    to the controller. Walls are not included: every controller, learned or not, meets them on its own. The numbers are the rule controllers' (controllers/task_rules.py: ``walls`` 3, ``wall_look``
+    the fish turns towards the heading its controller asked for plus ``weight`` times the push, and that turn replaces
+    its controller's by min(1, |push|) (over a floor, a push straight up, a fish keeps its controller's turns and
+    pitches up). The probe ahead sees a moving obstacle where it will be. Speed is left to the controller. Walls are not included: every controller, learned or not, meets them on its own. The numbers are the rule controllers' (controllers/task_rules.py: ``walls`` 3, ``wall_look``
     1.5 m for a 1 m tuna). Weighting the probe ahead by how squarely the fish heads into the obstacle, as the rules
     do for walls, held fish at the rock longer (docs/shots.md)."""
 
@@ -121,12 +121,15 @@ class ObstacleAvoidance:
         rows = np.flatnonzero(strength > 1e-6)
         if len(rows) == 0:
             return actions
-        turn = steer_actions(school, fwd[rows] + self.weight * push[rows], speed[rows], rows=rows)
-        w = np.minimum(strength[rows], 1.0)
-        level = np.hypot(push[rows, 0], push[rows, 2]) / strength[rows]  # the push's horizontal share
+        # the heading the controller asked for, pushed off the obstacle: a push straight up (a floor) keeps its turn
+        yaw = school.yaw.to_numpy()[rows] + actions[rows, 1] * school.max_yaw
+        pitch = np.clip(school.pitch.to_numpy()[rows] + actions[rows, 2] * school.max_pitch,
+                        -school.pitch_limit, school.pitch_limit)
+        wanted = forward_from_angles_np(yaw, pitch)
+        turn = steer_actions(school, wanted + self.weight * push[rows], speed[rows], rows=rows)
+        w = np.minimum(strength[rows], 1.0)[:, None]
         out = np.array(actions, np.float32, copy=True)
-        for c, share in ((1, level), (2, np.abs(push[rows, 1]) / strength[rows])):
-            out[rows, c] = (1.0 - w * share) * out[rows, c] + w * share * turn[:, c]
+        out[rows, 1:] = (1.0 - w) * out[rows, 1:] + w * turn[:, 1:]
         return out
 
 
