@@ -1067,7 +1067,7 @@ def _check_groups(settings, cage) -> None:
 def _start_groups(settings, cage, field, prey) -> list:
     """Each group's School laid out in the shot's ``cage`` (``field``: the main school's obstacles, on a clock of
     its own) and its controller, chasing ``prey`` where the group says so."""
-    from .behaviour.rules import Chase
+    from .behaviour.rules import Chase, ObstacleAvoidance
     from .groups import GroupRun, SchoolPoints, gather
 
     runs = []
@@ -1086,7 +1086,7 @@ def _start_groups(settings, cage, field, prey) -> list:
         if spec.chase:
             chase = Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed)
             # before the obstacle avoidance, so that a hunter heading for a rock still turns off it
-            after = [k for k, rule in enumerate(layer.rules) if type(rule).__name__ == "ObstacleAvoidance"]
+            after = [k for k, rule in enumerate(layer.rules) if isinstance(rule, ObstacleAvoidance)]
             layer.rules.insert(after[0] if after else len(layer.rules), chase)
         runs.append(GroupRun(spec, one, species, task, school, layer, SchoolPoints(school), extra))
     return runs
