@@ -736,12 +736,12 @@ def _check(settings: ShotSettings, need_prior: bool = True):
     task = TaskConfig(name=settings.task, direction=settings.direction,
                       min_target_speed=settings.target_speed, max_target_speed=settings.target_speed)
     prior = None
-    variation, seconds = settings.speed_variation, settings.speed_variation_seconds
-    if not (isinstance(variation, (int, float)) and np.isfinite(variation) and 0.0 <= variation <= 0.5):
-        raise UserError(f"speed_variation = {variation!r}: give a fraction in [0, 0.5] "
-                        "(0.05: each fish's speed wanders by 5 %)")
-    if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
-        raise UserError(f"speed_variation_s (speed_variation_seconds) = {seconds!r}: give a time > 0 seconds")
+    from .behaviour.rules import SpeedVariation
+
+    try:  # the rule's own checks, before anything runs
+        SpeedVariation(settings.speed_variation, settings.speed_variation_seconds)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     if settings.controller == "learned" and need_prior:
         prior = load_shot_prior(settings.prior, settings.task, species,
                                 None if settings.scene is None else _scene(settings).name)
@@ -903,10 +903,12 @@ def _out_of_obstacles(school, field) -> None:
     school.pos.from_numpy(positions.astype(np.float32))
 
 
-def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food=None, extra_rules=()):
+def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food=None, extra_rules=(),
+                     steering_rules=()):
     """The shot's schedule and predators as one BehaviourLayer (the first segment's controller is ``first``, made
-    by the caller as a single-behaviour shot's; every segment steers by the shot's ``food``), ``extra_rules`` (a
-    group's fish to flee) after the predators'; returns it and the predators' recorded points."""
+    by the caller as a single-behaviour shot's; every segment steers by the shot's ``food``), ``steering_rules`` (a
+    group's chase) before the obstacle avoidance, so that a hunter heading for a rock still turns off it, and
+    ``extra_rules`` (a group's fish to flee) after the predators'; returns it and the predators' recorded points."""
     from .behaviour.keyframes import Keyframes
     from .behaviour.layer import BehaviourLayer, Segment
     from .behaviour.paths import TargetSeek
@@ -939,7 +941,8 @@ def _behaviour_layer(settings: ShotSettings, species: SpeciesConfig, first, food
         if settings.speed_variation > 0 else []
     # after the controllers' blend, before the predators: a fleeing fish may still pass close to a rock
     avoidance = [ObstacleAvoidance()] if settings.avoid_obstacles and settings.obstacles else []
-    layer = BehaviourLayer(segments, variation + avoidance + rules + list(extra_rules), start_time=-settings.preroll)
+    layer = BehaviourLayer(segments, variation + list(steering_rules) + avoidance + rules + list(extra_rules),
+                           start_time=-settings.preroll)
     layer.name = " -> ".join(f"{s.name} ({s.controller.name})" for s in segments)
     points = {}
     for i, rule in enumerate(rules):
@@ -1067,7 +1070,7 @@ def _check_groups(settings, cage) -> None:
 def _start_groups(settings, cage, field, prey) -> list:
     """Each group's School laid out in the shot's ``cage`` (``field``: the main school's obstacles, on a clock of
     its own) and its controller, chasing ``prey`` where the group says so."""
-    from .behaviour.rules import Chase, ObstacleAvoidance
+    from .behaviour.rules import Chase
     from .groups import GroupRun, SchoolPoints, gather
 
     runs = []
@@ -1082,12 +1085,9 @@ def _start_groups(settings, cage, field, prey) -> list:
                 _out_of_obstacles(school, own_field)
         first = build_controller(one, task, prior)  # a group feeds on pellets of its own, not the shot's drops
         extra = {}
-        layer, _ = _behaviour_layer(one, species, first)
-        if spec.chase:
-            chase = Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed)
-            # before the obstacle avoidance, so that a hunter heading for a rock still turns off it
-            after = [k for k, rule in enumerate(layer.rules) if isinstance(rule, ObstacleAvoidance)]
-            layer.rules.insert(after[0] if after else len(layer.rules), chase)
+        chase = [Chase(prey, target=spec.chase_target, weight=spec.chase_weight, speed=spec.chase_speed)] \
+            if spec.chase else []
+        layer, _ = _behaviour_layer(one, species, first, steering_rules=chase)
         runs.append(GroupRun(spec, one, species, task, school, layer, SchoolPoints(school), extra))
     return runs
 

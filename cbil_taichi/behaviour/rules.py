@@ -48,10 +48,14 @@ class SpeedVariation:
     seed: int = 0
 
     def __post_init__(self):
-        if not (np.isfinite(self.fraction) and 0.0 <= self.fraction <= 0.5):
-            raise ValueError(f"speed variation {self.fraction!r} must be a fraction in [0, 0.5]")
-        if not (np.isfinite(self.seconds) and self.seconds > 0):
-            raise ValueError(f"speed variation time {self.seconds!r} must be > 0 seconds")
+        """A ValueError in the shot file's words (``[shot] speed_variation``, ``speed_variation_s``)."""
+        number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)  # noqa: E731
+        if not (number(self.fraction) and 0.0 <= self.fraction <= 0.5):
+            raise ValueError(f"speed_variation = {self.fraction!r}: give a fraction in [0, 0.5] "
+                             "(0.05: each fish's speed wanders by 5 %)")
+        if not (number(self.seconds) and self.seconds > 0):
+            raise ValueError(f"speed_variation_s (speed_variation_seconds) = {self.seconds!r}: give a time > 0 "
+                             "seconds")
 
     def bind(self, school) -> None:
         self.school = school

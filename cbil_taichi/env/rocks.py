@@ -55,6 +55,7 @@ def place_rocks(cage: CageConfig, species: SpeciesConfig, count: int, seed: int)
     bl = float(species.body_length)
     gap = ROCK_GAP_BL * bl
     lo_y, hi_y = cage.bounds_y(species.kind)
+    half = np.asarray(cage.half_extents, float)
     rocks, centres, extents = [], [], []
     for _ in range(count):
         for _ in range(PLACEMENT_TRIES):
@@ -62,7 +63,6 @@ def place_rocks(cage: CageConfig, species: SpeciesConfig, count: int, seed: int)
             lo, hi = rock.bounds
             radius = float(np.max(np.linalg.norm(rock.vertices[:, [0, 2]], axis=1)))  # reach towards a wall
             extent = float(np.max(np.linalg.norm(rock.vertices, axis=1)))  # towards another rock
-            half = np.asarray(cage.half_extents, float)
             reach = half[[0, 2]] - radius - gap
             y_lo, y_hi = lo_y - lo[1] + (0.0 if species.kind == "fish" else gap), hi_y - hi[1] - gap
             if np.any(reach <= 0) or y_hi <= y_lo:
